@@ -1,0 +1,39 @@
+"""fcmfem: Force Coupling Method suspensions on finite elements and FFTs, and inertial DPS.
+
+The public surface a user script needs::
+
+    import fcmfem
+    box = fcmfem.PeriodicBox(size=[L, L, L], shear_rate=1.0)
+    backend = fcmfem.SpectralBackend(box.size, viscosity=1.0, grid=(64, 64, 64))
+    res = fcmfem.solve_mobility(backend, positions, radii, force=F,
+                                background=fcmfem.ShearFlow(1.0, L / 2))
+
+Names are imported on first use, so ``import fcmfem`` stays cheap and the spectral path
+never loads DOLFINx.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+__version__ = "0.1.0"
+
+_EXPORTS = {
+    "Scene": "scene", "SceneError": "scene", "load_scene": "scene",
+    "PeriodicBox": "particles", "CouetteSlab": "particles", "Particles": "particles",
+    "random_positions": "particles", "neighbour_pairs": "particles",
+    "Envelopes": "forcing", "Moments": "forcing",
+    "ShearFlow": "mobility", "solve_mobility": "mobility", "MobilityResult": "mobility",
+    "mobility_matrix": "mobility",
+    "SpectralBackend": "spectral", "FEMBackend": "stokes",
+    "run_scene": "run",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        module = importlib.import_module(f".{_EXPORTS[name]}", __name__)
+        return getattr(module, name)
+    raise AttributeError(f"module 'fcmfem' has no attribute {name!r}")

@@ -1,0 +1,562 @@
+"""Scene files: the TOML schema of CONTRACT.md, defaults, validation and ``--set`` overrides.
+
+A scene is read in three steps, each of which may only fail with a :class:`SceneError`
+listing every problem found (one line each, naming the key and the fix):
+
+1. ``load_table`` parses TOML and applies dotted ``--set KEY=VALUE`` overrides;
+2. ``parse_scene`` checks keys, types, shapes and ranges against :data:`SCHEMA` and builds
+   the typed :class:`Scene`;
+3. ``Scene.particle_state`` (called by ``check`` and ``run`` before any work) places random
+   particles and checks overlaps and walls.
+
+Units are the user's own: nothing here assumes a = 1 or mu = 1.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import os
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+class SceneError(ValueError):
+    """Invalid scene; ``problems`` holds one human-readable line per problem."""
+
+    def __init__(self, problems: list[str]):
+        self.problems = list(problems)
+        super().__init__("\n".join(self.problems))
+
+
+# --------------------------------------------------------------------------------------
+# Schema: section -> key -> (kind, default).  Kinds: "float+", "float0+" (>= 0), "float",
+# "int+", "int0+", "str:<a|b>", "bool", "vec3+", "ivec3+", "table", "any".
+REQUIRED = object()
+
+SCHEMA: dict[str, dict[str, tuple[str, Any]]] = {
+    "": {"name": ("str", "scene")},
+    "fluid": {"viscosity": ("float+", 1.0)},
+    "domain": {
+        "kind": ("str:periodic|couette", "periodic"),
+        "size": ("vec3+", REQUIRED),
+        "shear_rate": ("float", 0.0),
+    },
+    "particles": {
+        "radius": ("radius", None),
+        "positions": ("any", None),
+        "force": ("any", None),
+        "torque": ("any", None),
+        "velocity": ("any", None),
+        "random": ("table", None),
+    },
+    "particles.random": {
+        "count": ("int+", None),
+        "volume_fraction": ("float+", None),
+        "seed": ("int0+", 0),
+        "species": ("any", None),
+        "initial_temperature": ("float0+", 0.0),
+        "min_gap": ("float0+", 0.0),
+    },
+    "model": {
+        "kind": ("str:fcm|dps", "fcm"),
+        "dipole": ("str:none|torque|stresslet", "stresslet"),
+        "repulsion": ("table", None),
+        "lubrication": ("table", None),
+        "stokes_number": ("float+", None),
+        "relaxation_time": ("float+", None),
+        "restitution": ("float0+", 1.0),
+    },
+    "model.repulsion": {"force": ("float+", 0.3), "range": ("float+", 2.2)},
+    "model.lubrication": {"range": ("float+", 2.2)},
+    "solver": {
+        "backend": ("str:fem|spectral", "fem"),
+        "cells": ("ivec3+", [16, 16, 16]),
+        "mesh": ("str", None),
+        "degree": ("int+", 2),
+        "linear": ("str:fieldsplit|lu", "fieldsplit"),
+        "rtol": ("float+", 1e-8),
+        "grid": ("ivec3+", [64, 64, 64]),
+        "truncation": ("float+", 6.0),
+        "petsc_options": ("table", None),
+        "rigidity_rtol": ("float+", 1e-6),
+        "rigidity_maxiter": ("int+", 200),
+    },
+    "time": {
+        "steps": ("int0+", 0),
+        "dt": ("float+", 0.005),
+        "scheme": ("str:ab4|ab2|euler", "ab4"),
+        "mode": ("str:dynamic|static", "dynamic"),
+        "samples": ("int+", 1),
+    },
+    "output": {
+        "every": ("int+", 10),
+        "fields": ("bool", False),
+        "trajectory": ("bool", True),
+    },
+}
+FREE_TABLES = {"solver.petsc_options"}
+
+
+# --------------------------------------------------------------------------------------
+@dataclass
+class Scene:
+    """A validated scene.  Arrays are resolved; random placement happens in ``particle_state``."""
+
+    name: str
+    viscosity: float
+    domain_kind: str
+    size: np.ndarray  # (3,)
+    shear_rate: float
+    radius: np.ndarray | None  # (N,) for explicit positions, or the radius for random ones
+    positions: np.ndarray | None  # (N,3) or None for random placement
+    force: np.ndarray | None  # (N,3)
+    torque: np.ndarray | None  # (N,3)
+    velocity: np.ndarray | None  # (N,3) initial velocities (dps)
+    random: dict | None
+    model: dict
+    solver: dict
+    time: dict
+    output: dict
+    table: dict = field(repr=False, default_factory=dict)
+    source: Path | None = None
+
+    # -- derived -----------------------------------------------------------------------
+    def domain(self):
+        """The particles.PeriodicBox or particles.CouetteSlab of this scene."""
+        from . import particles
+
+        cls = particles.PeriodicBox if self.domain_kind == "periodic" else particles.CouetteSlab
+        return cls(size=self.size.copy(), shear_rate=self.shear_rate)
+
+    def particle_state(self):
+        """Place the particles (random placement if asked) and check overlaps and walls.
+
+        Returns a ``particles.Particles``; raises SceneError naming overlapping pairs, particles
+        outside the box and placements that cannot be made.
+        """
+        from . import particles
+
+        domain = self.domain()
+        problems: list[str] = []
+        if self.positions is not None:
+            radii = self.radius
+            species = np.zeros(radii.size, dtype=int)
+            pos = self.positions
+            species_index = np.unique(radii, return_inverse=True)[1]
+            species = species_index.astype(int)
+        else:
+            radii, species = _random_radii(self, domain)
+            try:
+                pos = particles.random_positions(
+                    domain, radii, seed=int(self.random["seed"]), min_gap=float(self.random["min_gap"])
+                )
+            except particles.PlacementError as exc:
+                raise SceneError([f"particles.random: {exc}"]) from None
+        problems += _geometry_problems(domain, pos, radii)
+        if problems:
+            raise SceneError(problems)
+        state = particles.Particles(positions=pos, radii=radii, species=species)
+        if self.velocity is not None:
+            state.velocities = self.velocity.copy()
+        return state
+
+    @property
+    def kind(self) -> str:
+        return self.model["kind"]
+
+
+def _random_radii(scene: Scene, domain) -> tuple[np.ndarray, np.ndarray]:
+    from . import particles
+
+    rnd = scene.random
+    if rnd.get("species"):
+        specs = [(float(s["radius"]), s) for s in rnd["species"]]
+        radii_list, species_list = [], []
+        for k, (a, s) in enumerate(specs):
+            if "count" in s:
+                n = int(s["count"])
+            else:
+                n = int(round(float(s["volume_fraction"]) * domain.volume() / (4.0 / 3.0 * math.pi * a**3)))
+            radii_list.append(np.full(n, a))
+            species_list.append(np.full(n, k))
+        return np.concatenate(radii_list), np.concatenate(species_list).astype(int)
+    a = float(scene.radius[0])
+    if rnd.get("count") is not None:
+        n = int(rnd["count"])
+    else:
+        n = int(round(float(rnd["volume_fraction"]) * domain.volume() / (4.0 / 3.0 * math.pi * a**3)))
+    del particles
+    return np.full(n, a), np.zeros(n, dtype=int)
+
+
+def _geometry_problems(domain, pos: np.ndarray, radii: np.ndarray) -> list[str]:
+    """Overlapping pairs, particles outside the box and particles crossing a wall."""
+    problems: list[str] = []
+    size = domain.size
+    for i in np.nonzero(np.any((pos < 0.0) | (pos > size), axis=1))[0][:10]:
+        problems.append(
+            f"particles.positions[{i}] = {pos[i].tolist()} lies outside the box [0, {size.tolist()}]: move it inside"
+        )
+    if getattr(domain, "walls", False):
+        y = pos[:, 1]
+        bad = np.nonzero((y - radii < 0.0) | (y + radii > size[1]))[0]
+        for i in bad[:10]:
+            problems.append(
+                f"particles.positions[{i}]: sphere of radius {radii[i]:g} at y = {y[i]:g} crosses a wall "
+                f"(needs {radii[i]:g} <= y <= {size[1] - radii[i]:g})"
+            )
+    n = pos.shape[0]
+    if n > 1:
+        from .particles import overlaps
+
+        found = overlaps(domain, pos, radii)
+        for i, j, gap in found[:10]:
+            problems.append(
+                f"particles {i} and {j} overlap (gap {gap:.4g}, i.e. centres {radii[i] + radii[j] + gap:.4g} apart "
+                f"for contact at {radii[i] + radii[j]:.4g}): move them apart"
+            )
+        if len(found) > 10:
+            problems.append(f"... and {len(found) - 10} more overlapping pairs")
+    return problems
+
+
+# --------------------------------------------------------------------------------------
+def load_table(path: str | os.PathLike, overrides: list[str] | None = None) -> dict:
+    """Parse a TOML scene file and apply ``--set KEY=VALUE`` overrides (dotted keys)."""
+    path = Path(path)
+    problems: list[str] = []
+    if not path.is_file():
+        raise SceneError([f"scene file {str(path)!r} does not exist"])
+    try:
+        table = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise SceneError([f"{path}: not valid TOML: {exc}"]) from None
+    for item in overrides or []:
+        try:
+            apply_override(table, item)
+        except SceneError as exc:
+            problems += exc.problems
+    if problems:
+        raise SceneError(problems)
+    return table
+
+
+def apply_override(table: dict, item: str) -> None:
+    """Set ``a.b.c=VALUE`` in a nested table; VALUE is TOML, or a bare string."""
+    if "=" not in item:
+        raise SceneError([f"--set {item!r}: expected KEY=VALUE, e.g. --set time.steps=10"])
+    key, raw = item.split("=", 1)
+    key = key.strip()
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    parts = key.split(".")
+    node = table
+    for p in parts[:-1]:
+        if not isinstance(node.setdefault(p, {}), dict):
+            raise SceneError([f"--set {key}: {p!r} is not a table"])
+        node = node[p]
+    node[parts[-1]] = value
+
+
+def parse_scene(table: dict, source: Path | None = None) -> Scene:
+    """Validate a raw table against SCHEMA and build a :class:`Scene` (SceneError on problems)."""
+    problems: list[str] = []
+    values = {sec: _section(table, sec, problems) for sec in SCHEMA}
+
+    top = values[""]
+    for sub in ("model.repulsion", "model.lubrication"):
+        parent, key = sub.split(".")
+        raw = values[parent].get(key)
+        values[parent][key] = values[sub] if isinstance(raw, dict) else None
+    dom, par, rnd_in, mod, sol, tim, out = (
+        values["domain"], values["particles"], values["particles.random"], values["model"],
+        values["solver"], values["time"], values["output"],
+    )
+    size = np.asarray(dom["size"], dtype=float) if dom.get("size") is not None else None
+    if size is None:
+        problems.append("domain.size is required: give [Lx, Ly, Lz]")
+
+    radius, positions, force, torque, velocity, random = None, None, None, None, None, None
+    has_random = isinstance(par.get("random"), dict)
+    if par.get("positions") is not None and has_random:
+        problems.append("particles: give either positions or a [particles.random] table, not both")
+    if par.get("positions") is not None:
+        positions = _array(par["positions"], (-1, 3), "particles.positions", problems)
+        n = 0 if positions is None else positions.shape[0]
+        if par.get("radius") is None:
+            problems.append("particles.radius is required: one value, or one per particle")
+        else:
+            r = np.atleast_1d(np.asarray(par["radius"], dtype=float))
+            if r.size == 1:
+                r = np.full(n, float(r[0]))
+            if r.size != n:
+                problems.append(f"particles.radius has {r.size} values for {n} particles: give one or {n}")
+            radius = r
+        for key in ("force", "torque", "velocity"):
+            if par.get(key) is not None:
+                arr = _array(par[key], (-1, 3), f"particles.{key}", problems)
+                if arr is not None and arr.shape[0] != n:
+                    problems.append(f"particles.{key} has {arr.shape[0]} rows for {n} particles")
+                    arr = None
+                if key == "force":
+                    force = arr
+                elif key == "torque":
+                    torque = arr
+                else:
+                    velocity = arr
+    elif has_random:
+        random = rnd_in
+        _check_random(random, par, problems)
+        if par.get("radius") is not None:
+            radius = np.atleast_1d(np.asarray(par["radius"], dtype=float))
+        for key in ("force", "torque", "velocity"):
+            if par.get(key) is not None:
+                problems.append(f"particles.{key} needs explicit positions; random particles carry none")
+    else:
+        positions = np.zeros((0, 3))
+        radius = np.zeros(0)
+
+    _check_model(mod, dom, torque, problems)
+    _check_solver(sol, dom, problems)
+    if size is not None and positions is None and random is not None:
+        _check_fraction(random, radius, size, problems)
+    if not problems and size is not None:
+        problems += _memory_problems(mod, sol, size)
+    if problems:
+        raise SceneError(problems)
+    return Scene(
+        name=str(top["name"]), viscosity=float(values["fluid"]["viscosity"]), domain_kind=dom["kind"],
+        size=size, shear_rate=float(dom["shear_rate"]), radius=radius, positions=positions, force=force,
+        torque=torque, velocity=velocity, random=random, model=mod, solver=sol, time=tim, output=out,
+        table=table, source=source,
+    )
+
+
+def load_scene(path: str | os.PathLike, overrides: list[str] | None = None) -> Scene:
+    """Read, override and validate a scene file (SceneError on any problem)."""
+    return parse_scene(load_table(path, overrides), Path(path))
+
+
+# --------------------------------------------------------------------------------------
+def _section(table: dict, sec: str, problems: list[str]) -> dict:
+    node: Any = table
+    for part in sec.split(".") if sec else []:
+        node = node.get(part, {}) if isinstance(node, dict) else {}
+    if not isinstance(node, dict):
+        problems.append(f"[{sec}] must be a table")
+        return {k: d for k, (_, d) in SCHEMA[sec].items() if d is not REQUIRED}
+    spec = SCHEMA[sec]
+    # top-level keys that are sections are validated as sections of their own
+    subsections = {s for s in SCHEMA if s and "." not in s} if not sec else set()
+    out: dict[str, Any] = {}
+    prefix = f"{sec}." if sec else ""
+    for key, value in node.items():
+        if key in subsections and key not in spec:
+            continue
+        if key not in spec:
+            guess = difflib.get_close_matches(key, list(spec) + list(subsections), n=1)
+            hint = f"; did you mean {prefix}{guess[0]}?" if guess else f"; valid keys: {', '.join(sorted(spec))}"
+            problems.append(f"unknown key {prefix}{key}{hint}")
+            continue
+        kind = spec[key][0]
+        if f"{prefix}{key}" in FREE_TABLES:
+            if not isinstance(value, dict):
+                problems.append(f"{prefix}{key} must be a table of PETSc options")
+            out[key] = value
+            continue
+        err = _type_error(kind, value)
+        if err:
+            problems.append(f"{prefix}{key} = {value!r}: {err}")
+            continue
+        out[key] = value
+    for key, (kind, default) in spec.items():
+        if key not in out:
+            if default is REQUIRED:
+                continue
+            if kind == "table" and f"{prefix}{key}" not in FREE_TABLES and isinstance(node.get(key), dict):
+                out[key] = node[key]
+            elif key not in node:
+                out[key] = default
+    return out
+
+
+def _type_error(kind: str, v: Any) -> str | None:
+    num = isinstance(v, (int, float)) and not isinstance(v, bool)
+    if kind == "float":
+        return None if num and math.isfinite(v) else "must be a number"
+    if kind == "float+":
+        return None if num and v > 0 and math.isfinite(v) else "must be a positive number"
+    if kind == "float0+":
+        return None if num and v >= 0 and math.isfinite(v) else "must be a number >= 0"
+    if kind == "int+":
+        return None if isinstance(v, int) and not isinstance(v, bool) and v > 0 else "must be a positive integer"
+    if kind == "int0+":
+        return None if isinstance(v, int) and not isinstance(v, bool) and v >= 0 else "must be an integer >= 0"
+    if kind == "bool":
+        return None if isinstance(v, bool) else "must be true or false"
+    if kind == "str":
+        return None if isinstance(v, str) else "must be a string"
+    if kind.startswith("str:"):
+        opts = kind[4:].split("|")
+        return None if v in opts else f"must be one of {', '.join(repr(o) for o in opts)}"
+    if kind in ("vec3+", "ivec3+"):
+        ok_type = int if kind == "ivec3+" else (int, float)
+        if (
+            isinstance(v, list) and len(v) == 3
+            and all(isinstance(x, ok_type) and not isinstance(x, bool) and x > 0 for x in v)
+        ):
+            return None
+        return "must be a list of three positive " + ("integers" if kind == "ivec3+" else "numbers")
+    if kind == "radius":
+        vals = v if isinstance(v, list) else [v]
+        if vals and all(isinstance(x, (int, float)) and not isinstance(x, bool) and x > 0 for x in vals):
+            return None
+        return "must be a positive number or a list of positive numbers"
+    if kind == "table":
+        return None if isinstance(v, dict) else "must be a table"
+    return None
+
+
+def _array(value: Any, shape: tuple[int, int], key: str, problems: list[str]) -> np.ndarray | None:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        problems.append(f"{key} must be a list of [x, y, z] triples of numbers")
+        return None
+    if arr.ndim != 2 or arr.shape[1] != shape[1]:
+        problems.append(f"{key} must be a list of [x, y, z] triples (got shape {list(arr.shape)})")
+        return None
+    if not np.all(np.isfinite(arr)):
+        problems.append(f"{key} contains non-finite numbers")
+        return None
+    return arr
+
+
+def _check_random(rnd: dict, par: dict, problems: list[str]) -> None:
+    given = [k for k in ("count", "volume_fraction", "species") if rnd.get(k) is not None]
+    if len(given) != 1:
+        problems.append("particles.random: give exactly one of count, volume_fraction or species")
+        return
+    if rnd.get("species") is not None:
+        sp = rnd["species"]
+        if not isinstance(sp, list) or not sp or not all(isinstance(s, dict) for s in sp):
+            problems.append("particles.random.species must be a list of {radius = ..., volume_fraction = ...} tables")
+            return
+        for k, s in enumerate(sp):
+            extra = set(s) - {"radius", "volume_fraction", "count"}
+            if extra:
+                problems.append(f"particles.random.species[{k}]: unknown key(s) {sorted(extra)}")
+            if _type_error("float+", s.get("radius")):
+                problems.append(f"particles.random.species[{k}].radius must be a positive number")
+            if ("volume_fraction" in s) == ("count" in s):
+                problems.append(f"particles.random.species[{k}]: give one of volume_fraction or count")
+            elif "volume_fraction" in s and _type_error("float+", s["volume_fraction"]):
+                problems.append(f"particles.random.species[{k}].volume_fraction must be a positive number")
+            elif "count" in s and _type_error("int+", s["count"]):
+                problems.append(f"particles.random.species[{k}].count must be a positive integer")
+    elif par.get("radius") is None:
+        problems.append("particles.radius is required with particles.random.count or volume_fraction")
+    elif isinstance(par["radius"], list) and len(par["radius"]) != 1:
+        problems.append("particles.radius: random placement takes one radius (use particles.random.species for several)")
+
+
+#: Random close packing of monodisperse spheres; no random placement gets past it.
+MAX_PLACEABLE_FRACTION = 0.55
+
+
+def _check_fraction(rnd: dict, radius, size: np.ndarray, problems: list[str]) -> None:
+    vol = float(np.prod(size))
+    if rnd.get("species"):
+        phi = 0.0
+        for s in rnd["species"]:
+            if "volume_fraction" in s:
+                phi += float(s.get("volume_fraction", 0))
+            elif isinstance(s.get("count"), int) and isinstance(s.get("radius"), (int, float)):
+                phi += s["count"] * 4.0 / 3.0 * math.pi * s["radius"] ** 3 / vol
+        amax = max(float(s.get("radius", 0) or 0) for s in rnd["species"])
+    elif radius is not None and radius.size:
+        a = float(radius[0])
+        amax = a
+        phi = rnd["volume_fraction"] if rnd.get("volume_fraction") is not None else rnd["count"] * 4 / 3 * math.pi * a**3 / vol
+    else:
+        return
+    if phi > MAX_PLACEABLE_FRACTION:
+        problems.append(
+            f"particles.random: volume fraction {phi:.3f} cannot be placed at random without overlaps "
+            f"(at most {MAX_PLACEABLE_FRACTION}); lower it or enlarge domain.size"
+        )
+    if 2 * amax > float(np.min(size)) / 2:
+        problems.append(f"particles: diameter {2 * amax:g} exceeds half the smallest box side {np.min(size):g}: enlarge domain.size")
+
+
+def _check_model(mod: dict, dom: dict, torque, problems: list[str]) -> None:
+    if mod.get("kind") == "dps":
+        if mod.get("stokes_number") is None and mod.get("relaxation_time") is None:
+            problems.append("model: dps needs stokes_number (with domain.shear_rate != 0) or relaxation_time")
+        if mod.get("stokes_number") is not None and mod.get("relaxation_time") is not None:
+            problems.append("model: give stokes_number or relaxation_time, not both")
+        if mod.get("stokes_number") is not None and dom.get("shear_rate", 0.0) == 0.0:
+            problems.append("model.stokes_number needs domain.shear_rate != 0 (St = shear_rate*tau_p); use relaxation_time")
+        if mod.get("restitution", 1.0) > 1.0:
+            problems.append(f"model.restitution = {mod['restitution']}: must lie in [0, 1]")
+    else:
+        if torque is not None and mod.get("dipole") == "none":
+            problems.append("particles.torque needs model.dipole = \"torque\" or \"stresslet\" (dipole = \"none\" drops torques)")
+
+
+def _check_solver(sol: dict, dom: dict, problems: list[str]) -> None:
+    if sol.get("backend") == "spectral" and dom.get("kind") == "couette":
+        problems.append('solver.backend = "spectral" solves periodic boxes only; use backend = "fem" for couette walls')
+    if sol.get("degree", 2) < 2:
+        problems.append("solver.degree must be >= 2 (Taylor-Hood P2-P1 or higher)")
+    mesh = sol.get("mesh")
+    if mesh is not None and not Path(mesh).is_file():
+        problems.append(f"solver.mesh = {mesh!r}: file not found")
+
+
+def _available_memory() -> float:
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    return 8e9
+
+
+def estimate_memory(mod: dict, sol: dict, size: np.ndarray) -> float:
+    """Rough peak memory (bytes) of the Stokes solver a scene asks for.
+
+    FE: about 25 n^3 dofs for P2-P1 on n^3 cubes of six tetrahedra; fieldsplit/AMG needs about
+    8 kB per dof (matrix, hierarchy, nest blocks), MUMPS LU about 60 kB per dof at 50k dofs
+    and growing like dofs^(1/3) (3-D fill-in).  Spectral: about 30 real arrays of the grid.
+    """
+    if mod.get("kind") == "dps":
+        return 0.0
+    if sol.get("backend") == "spectral":
+        return 30 * 8.0 * float(np.prod(sol.get("grid", [64, 64, 64])))
+    if sol.get("mesh") is not None:
+        return 0.0
+    cells = np.asarray(sol.get("cells", [16, 16, 16]), dtype=float)
+    k = sol.get("degree", 2)
+    dofs = 3 * np.prod(k * cells + 1) + np.prod((k - 1) * cells + 1)
+    if sol.get("linear") == "lu":
+        return 60e3 * dofs * (dofs / 5e4) ** (1.0 / 3.0)
+    return 8e3 * dofs
+
+
+def _memory_problems(mod: dict, sol: dict, size: np.ndarray) -> list[str]:
+    need = estimate_memory(mod, sol, size)
+    have = _available_memory()
+    if need > 0.9 * have:
+        what = f"solver.grid = {sol.get('grid')}" if sol.get("backend") == "spectral" else f"solver.cells = {sol.get('cells')} ({sol.get('linear')})"
+        return [f"{what} needs about {need / 1e9:.1f} GB, more than the {have / 1e9:.1f} GB available: use a coarser mesh/grid"]
+    return []
