@@ -20,7 +20,11 @@ DEMO_DIR = Path(__file__).resolve().parent.parent / "demos"
 
 
 def demos() -> dict[str, Path]:
-    """Bundled demos: NAME -> script.  A demo is a literate script with NAME and run(out, smoke)."""
+    """Bundled demos: NAME -> script.
+
+    A demo is a literate script in ``demos/`` defining ``NAME`` and
+    ``run(out: Path, smoke: bool = False, overrides: list[str] = ()) -> dict``.
+    """
     found = {}
     for path in sorted(DEMO_DIR.glob("*.py")):
         if path.name.startswith("_"):
@@ -62,6 +66,8 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--list", action="store_true", help="name the demos")
     demo.add_argument("--smoke", action="store_true", help="the small version the tests run")
     demo.add_argument("--out", help="output folder (default out/demo-<name>)")
+    demo.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                      help="override a value of the demo's scene, e.g. --set solver.backend=fem")
     return p
 
 
@@ -121,7 +127,7 @@ def cmd_demo(args) -> int:
     out = Path(args.out) if args.out else Path("out") / f"demo-{args.name}"
     try:
         module = load_demo(available[args.name])
-        module.run(out=out, smoke=args.smoke)
+        module.run(out=out, smoke=args.smoke, overrides=args.overrides)
     except SceneError as exc:
         return _report_invalid(exc.problems)
     except Exception as exc:

@@ -88,7 +88,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any]]] = {
     },
     "time": {
         "steps": ("int0+", 0),
-        "dt": ("float+", 0.005),
+        "dt": ("float+", None),
         "scheme": ("str:ab4|ab2|euler", "ab4"),
         "mode": ("str:dynamic|static", "dynamic"),
         "samples": ("int+", 1),
@@ -280,7 +280,7 @@ def parse_scene(table: dict, source: Path | None = None) -> Scene:
         values["solver"], values["time"], values["output"],
     )
     size = np.asarray(dom["size"], dtype=float) if dom.get("size") is not None else None
-    if size is None:
+    if size is None and "size" not in table.get("domain", {}):
         problems.append("domain.size is required: give [Lx, Ly, Lz]")
 
     radius, positions, force, torque, velocity, random = None, None, None, None, None, None
@@ -291,7 +291,8 @@ def parse_scene(table: dict, source: Path | None = None) -> Scene:
         positions = _array(par["positions"], (-1, 3), "particles.positions", problems)
         n = 0 if positions is None else positions.shape[0]
         if par.get("radius") is None:
-            problems.append("particles.radius is required: one value, or one per particle")
+            if "radius" not in table.get("particles", {}):
+                problems.append("particles.radius is required: one value, or one per particle")
         else:
             r = np.atleast_1d(np.asarray(par["radius"], dtype=float))
             if r.size == 1:
@@ -313,7 +314,7 @@ def parse_scene(table: dict, source: Path | None = None) -> Scene:
                     velocity = arr
     elif has_random:
         random = rnd_in
-        _check_random(random, par, problems)
+        _check_random(random, par, table.get("particles", {}), problems)
         if par.get("radius") is not None:
             radius = np.atleast_1d(np.asarray(par["radius"], dtype=float))
         for key in ("force", "torque", "velocity"):
@@ -439,7 +440,7 @@ def _array(value: Any, shape: tuple[int, int], key: str, problems: list[str]) ->
     return arr
 
 
-def _check_random(rnd: dict, par: dict, problems: list[str]) -> None:
+def _check_random(rnd: dict, par: dict, table_particles: dict, problems: list[str]) -> None:
     given = [k for k in ("count", "volume_fraction", "species") if rnd.get(k) is not None]
     if len(given) != 1:
         problems.append("particles.random: give exactly one of count, volume_fraction or species")
@@ -462,7 +463,8 @@ def _check_random(rnd: dict, par: dict, problems: list[str]) -> None:
             elif "count" in s and _type_error("int+", s["count"]):
                 problems.append(f"particles.random.species[{k}].count must be a positive integer")
     elif par.get("radius") is None:
-        problems.append("particles.radius is required with particles.random.count or volume_fraction")
+        if "radius" not in table_particles:
+            problems.append("particles.radius is required with particles.random.count or volume_fraction")
     elif isinstance(par["radius"], list) and len(par["radius"]) != 1:
         problems.append("particles.radius: random placement takes one radius (use particles.random.species for several)")
 

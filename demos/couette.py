@@ -1,0 +1,116 @@
+# # Spheres in a wall-bounded Couette cell (finite elements)
+#
+# The case the spectral method cannot do: no-slip walls at $y = 0$ and $y = L_y$ moving at
+# $\mp \dot\gamma L_y / 2$, periodic in $x$ and $z$. The finite-element backend solves the
+# disturbance $\mathbf{u}'$ of the FCM forcing with $\mathbf{u}' = 0$ on the walls (Taylor-Hood
+# P2-P1, walls as real boundaries, not images) and adds the linear Couette flow, which P2
+# represents exactly:
+#
+# $$ 0 = -\nabla p' + \mu \nabla^2 \mathbf{u}' + \sum_n S^{(n)}_{ij}\,\partial_j\Delta'(\mathbf{x}-\mathbf{Y}^{(n)})
+#        + \mathbf{F}^{(n)}_{b}\,\Delta(\mathbf{x}-\mathbf{Y}^{(n)}), \qquad \mathbf{u}'|_{walls} = 0. $$
+#
+# The repulsion barrier (eq 2-30) acts between pairs and between each sphere and its mirror
+# image in a wall, so spheres never touch the walls.
+#
+#     fcmfem demo couette              # a dozen spheres on a 12^3 mesh, some minutes
+#     fcmfem demo couette --smoke      # two spheres, a few steps
+#
+# It writes `results.json`, `trajectory.xyz`, the paths in the shear plane and the flow on
+# the mid-plane $z = L_z/2$.
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from fcmfem import viz
+from fcmfem.dynamics import read_trajectory
+from fcmfem.scene import apply_override, parse_scene
+
+NAME = "couette"
+log = logging.getLogger(NAME)
+
+# ## Parameters
+#
+# A cell of $8a \times 8a \times 8a$; spheres start in the middle third of the gap.
+
+
+def scene_table(smoke: bool) -> dict:
+    a, gamma, mu, side = 1.0, 1.0, 1.0, 8.0
+    if smoke:
+        particles = {"radius": a, "positions": [[2.5, 3.4, 4.0], [5.5, 4.6, 4.0]]}
+    else:
+        particles = {"radius": a, "random": {"count": 10, "seed": 3, "min_gap": 0.2 * a}}
+    return {
+        "name": NAME,
+        "fluid": {"viscosity": mu},
+        "domain": {"kind": "couette", "size": [side] * 3, "shear_rate": gamma},
+        "particles": particles,
+        "model": {"kind": "fcm", "dipole": "stresslet", "repulsion": {"force": 0.3, "range": 2.2}},
+        "solver": {"backend": "fem", "cells": [6, 6, 6] if smoke else [12, 12, 12], "linear": "fieldsplit",
+                   "rtol": 1e-7, "rigidity_rtol": 1e-5},
+        "time": {"steps": 4 if smoke else 300, "dt": 0.05},
+        "output": {"every": 1 if smoke else 10},
+    }
+
+
+def run(out: Path, smoke: bool = False, overrides: list[str] = ()) -> dict:
+    from fcmfem.run import make_backend, run_scene
+
+    out = Path(out)
+    table = scene_table(smoke)
+    for item in overrides:
+        apply_override(table, item)
+    scene = parse_scene(table)
+    results = run_scene(scene, out)
+    figures(scene, results, out, make_backend)
+    check_physics(scene, results)
+    return results
+
+
+def figures(scene, results: dict, out: Path, make_backend) -> None:
+    traj = read_trajectory(out / "trajectory.xyz")
+    # x is periodic: unwrap it so each path is continuous in the shear plane
+    x = np.unwrap(traj["positions"][:, :, 0] * (2 * np.pi / scene.size[0]), axis=0) * (scene.size[0] / (2 * np.pi))
+    xy = np.stack([x, traj["positions"][:, :, 1]], axis=-1)
+    viz.plot_trajectories(xy, out / "paths_xy.png", labels=("x", "y"))
+
+    from fcmfem.mobility import ShearFlow, solve_mobility
+
+    backend = make_backend(scene)
+    pos, radii = np.asarray(results["positions"]), np.asarray(results["radii"])
+    solve_mobility(backend, pos, radii, background=ShearFlow(scene.shear_rate, scene.size[1] / 2),
+                   dipole=scene.model["dipole"])
+    viz.render_flow_slice(backend, scene.domain(), pos, radii, out / "flow_midplane.png",
+                          resolution=24 if scene.time["steps"] < 50 else 48)
+
+
+# ## What the physics must show
+#
+# Each sphere is carried at nearly the local wall-driven velocity and spins at nearly
+# $-\dot\gamma/2$: the walls and the neighbours perturb both by less than a quarter of the
+# local shear velocity scale $\dot\gamma a$ for spheres more than a radius from the walls,
+# and no sphere ever reaches a wall.
+
+
+def check_physics(scene, results: dict) -> None:
+    pos, v, w = (np.asarray(results[k]) for k in ("positions", "velocity", "angular_velocity"))
+    radii = np.asarray(results["radii"])
+    gamma = scene.shear_rate
+    local = gamma * (pos[:, 1] - scene.size[1] / 2)
+    assert np.all(np.abs(v[:, 0] - local) < gamma * radii.max()), (v[:, 0], local)
+    assert np.all(np.abs(w[:, 2] + 0.5 * gamma) < 0.25 * gamma), w[:, 2]
+    assert np.all(pos[:, 1] > radii) and np.all(pos[:, 1] < scene.size[1] - radii), pos[:, 1]
+
+
+if __name__ == "__main__":
+    logging.basicConfig(level=logging.INFO)
+    parser = argparse.ArgumentParser(description="FCM spheres in a Couette cell (finite elements)")
+    parser.add_argument("--smoke", action="store_true")
+    parser.add_argument("--out", default=f"out/demo-{NAME}")
+    parser.add_argument("--set", dest="overrides", action="append", default=[])
+    args = parser.parse_args()
+    run(Path(args.out), smoke=args.smoke, overrides=args.overrides)

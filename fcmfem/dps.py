@@ -1,0 +1,1032 @@
+"""Discrete Particle Simulation (DPS) of inertial spheres in a linear shear flow (thesis chapter 3).
+
+Model
+-----
+Each sphere feels only the Stokes drag of the undisturbed flow u = gamma (y - Ly/2) e_x
+(eqs 3-5, 3-39)::
+
+    dv/dt = -(v - u(x)) / tau_p,        dx/dt = v,
+
+and collides with the others as a smooth hard sphere with normal restitution e (eq 3-40).
+Domains: ``particles.PeriodicBox`` (Lees-Edwards images) or ``particles.CouetteSlab`` (walls at
+y = 0 and y = Ly moving with the flow; particle-wall collisions reverse the normal velocity
+with restitution ``wall_restitution``; the walls are frictionless, so the tangential velocity
+relative to the wall is kept).
+
+Exact flights
+-------------
+The drag ODE is linear, so between collisions it is solved in closed form.  With
+E = exp(-t/tau_p), s1 = tau_p (1 - E), the slip w = v_x - u(y) and c = Ly/2::
+
+    y(t)   = y0 + v_y0 s1,                       v_y(t) = v_y0 E         (z alike)
+    w(t)   = E (w0 - gamma v_y0 t)
+    x(t)   = x0 + gamma [(y0 - c) t + v_y0 t^2 phi2] + w0 s1 - gamma v_y0 t^2 psi
+    v_x(t) = gamma (y(t) - c) + w(t)
+
+with phi2 = (h - 1 + e^-h)/h^2 and psi = (1 - e^-h - h e^-h)/h^2, h = t/tau_p, evaluated by
+series for small h so that tau_p -> infinity (no drag) is exact free flight.  The relative
+position of two spheres obeys the same ODE with c = 0, also across Lees-Edwards images.
+
+Collisions without misses
+-------------------------
+Within each time step the spheres are advanced event by event.  For every candidate pair the
+first contact time is the first root of f(t) = |r(t)|^2 - (a_i + a_j)^2, found by conservative
+advancement: over the step, f'' >= -2 R A with R and A bounds on |r| and |r''| that follow from
+the closed form, so f(t + d) >= f + f' d - R A d^2 and the first root of that lower bound is a
+safe step towards the first root of f (quadratically convergent, never past it).  A collision
+changes the partners' velocities only; their future contacts are predicted again and the
+queue (a binary heap, with stale entries rejected by per-particle collision counters) goes on.
+Candidates come from a Verlet list built with ``particles.neighbour_pairs`` at cutoff
+2 max(a) + skin; a step after which a pair could have come from beyond the skin (bounded by
+the spheres' peculiar path lengths plus the relative shear motion) is redone with a fresh list,
+so the list never changes the trajectory.  Binary collisions at contact are the thesis's
+hard-sphere model; nothing overlaps at the end of a step.
+
+Thesis misprint: eq 3-40 as printed moves the spheres towards each other.  From momentum
+conservation and g'.k = -e g.k (g = v_B - v_A, k from A to B, g.k < 0 on impact) the rebound is
+v_A' = v_A + (1+e)/2 (g.k) k, v_B' = v_B - (1+e)/2 (g.k) k (equal masses; reduced mass in general).
+
+Statistics (section 3.4)
+------------------------
+T_ij = <v''_i v''_j> - <v''_i><v''_j> with v'' = v - u(x) (eq 3-45), granular temperature
+T = T_ii/3, kinetic stress rho_p phi T_ij (eq 3-30), collisional stress
+theta_ij = (1/(V t)) sum_collisions r_i J_j with r the centre-to-centre vector at contact and J
+the impulse on the partner (eq 3-46, positive in compression), collision frequency per particle
+2 N_c/(N t) = 1/tau_c, self-diffusivities D22, D33 from the mean-square displacement (eq 3-96)
+and velocity PDFs f(v''_i/sqrt(T_ii)) (fig 3-8).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time as _time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numba
+import numpy as np
+
+from . import theory
+from .particles import CouetteSlab, Particles, PeriodicBox, neighbour_pairs
+
+logger = logging.getLogger(__name__)
+
+Domain = PeriodicBox | CouetteSlab
+
+#: Contacts are resolved to |r|^2 - sigma^2 <= _CONTACT_TOL sigma^2 (a gap of 5e-13 sigma).
+_CONTACT_TOL = 1e-12
+#: Conservative-advancement iterations allowed per pair prediction (quadratic convergence
+#: needs a handful; near-grazing contacts converge linearly and may need more).
+_MAX_ITER = 400
+#: Velocity PDF bins, in units of the component's standard deviation.
+PDF_EDGES = np.linspace(-6.0, 6.0, 61)
+
+
+# ----------------------------------------------------------------------------------------
+# Configuration, state, result
+# ----------------------------------------------------------------------------------------
+@dataclass
+class DPSConfig:
+    """Parameters of a DPS run.
+
+    relaxation_time:  tau_p of the drag (eq 3-4); math.inf for no drag (granular gas)
+    restitution:      normal restitution e of particle-particle collisions, 0 < e <= 1 (eq 3-40)
+    wall_restitution: restitution of particle-wall collisions (Couette); None means ``restitution``
+    dt:               time step; None chooses min(tau_p, tau_c)/steps_per_time_scale (section 3.4)
+    steps_per_time_scale: the divisor of that rule (the thesis uses 50); the flights are exact, so
+                      dt only sets the sampling interval and how often the neighbour list is checked
+    particle_density: rho_p, sets the masses (4/3) pi a^3 rho_p that weigh the stresses
+    warmup:           time before statistics start to accumulate (the time series starts at once)
+    skin:             Verlet-list skin in units of the largest radius
+    neighbour_search: "cells" (Verlet list from the cell list) or "all" (all N(N-1)/2 pairs, for tests)
+    record_collisions: keep the log of every collision (time, i, j; j = -1/-2 lower/upper wall)
+    """
+
+    relaxation_time: float
+    restitution: float = 1.0
+    wall_restitution: float | None = None
+    dt: float | None = None
+    steps_per_time_scale: float = 50.0
+    particle_density: float = 1.0
+    warmup: float = 0.0
+    skin: float = 1.0
+    neighbour_search: str = "cells"
+    record_collisions: bool = False
+
+    def __post_init__(self) -> None:
+        if not self.relaxation_time > 0.0:
+            raise ValueError(f"relaxation_time must be > 0 (math.inf for no drag), got {self.relaxation_time}")
+        for name in ("restitution", "wall_restitution"):
+            e = getattr(self, name)
+            if e is not None and not 0.0 < e <= 1.0:
+                raise ValueError(f"{name} must lie in (0, 1], got {e}")
+        if self.dt is not None and not (math.isfinite(self.dt) and self.dt > 0.0):
+            raise ValueError(f"dt must be a positive number, got {self.dt}")
+        if self.neighbour_search not in ("cells", "all"):
+            raise ValueError(f"neighbour_search must be 'cells' or 'all', got {self.neighbour_search!r}")
+        if not self.skin > 0.0:
+            raise ValueError(f"skin must be > 0, got {self.skin}")
+
+    @property
+    def e_wall(self) -> float:
+        """Restitution used at the walls."""
+        return self.restitution if self.wall_restitution is None else self.wall_restitution
+
+
+def config_from_parameters(
+    shear_rate: float,
+    stokes_number: float | None = None,
+    relaxation_time: float | None = None,
+    restitution: float = 1.0,
+    dt: float | None = None,
+) -> DPSConfig:
+    """DPSConfig from scene parameters: St = shear_rate tau_p (eq 3-3) or tau_p directly.
+
+    Raises ValueError with the reason when the combination is not meaningful.
+    """
+    if (stokes_number is None) == (relaxation_time is None):
+        raise ValueError("dps: give exactly one of stokes_number (St = shear_rate * tau_p) or relaxation_time")
+    if stokes_number is not None:
+        if shear_rate == 0.0:
+            raise ValueError("dps: stokes_number needs a nonzero shear_rate (St = shear_rate * tau_p); "
+                             "give relaxation_time for a quiescent fluid")
+        if not stokes_number > 0.0:
+            raise ValueError(f"dps: stokes_number must be > 0, got {stokes_number}")
+        tau = stokes_number / abs(shear_rate)
+    else:
+        if not relaxation_time > 0.0:
+            raise ValueError(f"dps: relaxation_time must be > 0 (inf for no drag), got {relaxation_time}")
+        tau = float(relaxation_time)
+    if not 0.0 < restitution <= 1.0:
+        raise ValueError(f"dps: restitution must lie in (0, 1], got {restitution}")
+    if dt is not None and not dt > 0.0:
+        raise ValueError(f"dps: dt must be > 0, got {dt}")
+    return DPSConfig(relaxation_time=tau, restitution=restitution, dt=dt)
+
+
+def particle_density_from_relaxation_time(relaxation_time: float, viscosity: float, radius: float) -> float:
+    """rho_p = 9 mu tau_p / (2 a^2), from tau_p = m_p/(6 pi mu a) (eq 3-4)."""
+    return 4.5 * viscosity * relaxation_time / radius**2
+
+
+def initial_velocities(domain: Domain, positions: np.ndarray, temperature: float, seed: int = 0) -> np.ndarray:
+    """Velocities (N,3): local fluid velocity plus a Maxwellian fluctuation of variance ``temperature``."""
+    rng = np.random.default_rng(seed)
+    pos = np.asarray(positions, dtype=float)
+    return domain.background_velocity(pos) + math.sqrt(temperature) * rng.standard_normal(pos.shape)
+
+
+@dataclass
+class DPSState:
+    """Everything a run needs to continue exactly where it stopped.
+
+    positions (N,3), velocities (N,3): wrapped into the primary cell
+    time, step, offset: clock, step count, Lees-Edwards image offset (0 in a Couette slab)
+    dt, skin: the time step and the current Verlet skin (absolute length)
+    n_collisions, n_wall_collisions: totals since the start
+    stats_*: accumulators since statistics began (stats_started False during the warmup)
+    displacement (N,3): unwrapped displacement since statistics began (for the MSD)
+    series_t, series_T (K,), series_msd (K,3): time series at every sample
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    dt: float
+    skin: float
+    time: float = 0.0
+    step: int = 0
+    offset: float = 0.0
+    n_collisions: int = 0
+    n_wall_collisions: int = 0
+    stats_started: bool = False
+    stats_t0: float = 0.0
+    stats_samples: int = 0
+    stats_collisions: int = 0
+    stats_wall_collisions: int = 0
+    stats_sum_v: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    stats_sum_vv: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    stats_sum_mvv: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    stats_sum_mv: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    stats_virial: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    stats_wall_impulse: np.ndarray = field(default_factory=lambda: np.zeros((2, 3)))
+    stats_pdf: np.ndarray = field(default_factory=lambda: np.zeros((3, PDF_EDGES.size - 1)))
+    displacement: np.ndarray | None = None
+    series_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    series_T: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    series_msd: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    series_msd_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def __post_init__(self) -> None:
+        if self.displacement is None:
+            self.displacement = np.zeros_like(self.positions)
+
+    def to_dict(self) -> dict[str, np.ndarray]:
+        """All fields as numpy arrays (for ``np.savez``)."""
+        return {f.name: np.asarray(getattr(self, f.name)) for f in dataclasses.fields(self)}
+
+    @classmethod
+    def from_dict(cls, data) -> "DPSState":
+        """Inverse of ``to_dict`` (accepts an ``np.load`` result)."""
+        kw = {}
+        for f in dataclasses.fields(cls):
+            v = np.asarray(data[f.name])
+            if v.ndim == 0:
+                v = v.item()
+            else:
+                v = np.array(v)
+            kw[f.name] = v
+        kw["step"] = int(kw["step"])
+        kw["n_collisions"] = int(kw["n_collisions"])
+        kw["n_wall_collisions"] = int(kw["n_wall_collisions"])
+        kw["stats_started"] = bool(kw["stats_started"])
+        return cls(**kw)
+
+    def save(self, path) -> None:
+        """Write the state to an .npz file."""
+        np.savez(path, **self.to_dict())
+
+    @classmethod
+    def load(cls, path) -> "DPSState":
+        """Read a state written by ``save``."""
+        with np.load(path) as data:
+            return cls.from_dict(data)
+
+
+@dataclass
+class DPSResult:
+    """Outcome of ``simulate``.
+
+    state:      the final DPSState (pass it back to ``simulate`` to continue)
+    statistics: the CONTRACT.md statistics (numpy arrays, floats, None)
+    timing:     wall_s, steps, particle_steps_per_s, rebuilds, redone_steps
+    warnings:   what the run noticed about its own validity
+    collision_log: dict t (K,), i (K,), j (K,) when config.record_collisions, else None
+    """
+
+    state: DPSState
+    statistics: dict
+    timing: dict
+    warnings: list[str]
+    collision_log: dict | None = None
+
+
+# ----------------------------------------------------------------------------------------
+# Exact flights (numba)
+# ----------------------------------------------------------------------------------------
+@numba.njit(cache=True)
+def _flight_factors(t, inv_tau):
+    """(E, t phi1, t^2 phi2, t^2 psi) of a flight of duration t; h = t inv_tau (see module doc)."""
+    h = t * inv_tau
+    if h < 0.5:
+        # series: the closed forms cancel catastrophically as h -> 0 (no drag)
+        p1 = 0.0
+        p2 = 0.0
+        ps = 0.0
+        term = 1.0  # (-h)^k / k!
+        for k in range(22):
+            p1 += term / (k + 1)
+            p2 += term / ((k + 1) * (k + 2))
+            ps += term * (k + 1) / ((k + 2) * (k + 2 - 1) * (k + 2)) * (k + 2) / (k + 2)
+            term *= -h / (k + 1)
+        # psi = sum_m>=2 (-1)^m (m-1)/m! h^(m-2) = sum_k (-h)^k/k! * (k+1)/((k+1)(k+2)) ... exact below
+        ps = 0.0
+        term = 1.0
+        for k in range(22):
+            ps += term * (k + 1) / ((k + 1) * (k + 2))
+            term *= -h / (k + 1)
+        ps = 0.0
+        fact = 2.0  # m! for m = 2
+        hp = 1.0    # h^(m-2)
+        sign = 1.0
+        for m in range(2, 24):
+            ps += sign * (m - 1) / fact * hp
+            fact *= m + 1
+            hp *= h
+            sign = -sign
+        e = math.exp(-h)
+        return e, t * p1, t * t * p2, t * t * ps
+    e = math.exp(-h)
+    return e, t * (1.0 - e) / h, t * t * (h - 1.0 + e) / (h * h), t * t * (1.0 - e - h * e) / (h * h)
+
+
+@numba.njit(cache=True)
+def _flight(x0, y0, z0, vx0, vy0, vz0, t, inv_tau, gam, yc):
+    """State after an exact drag flight of duration t in u = gam (y - yc) e_x: (x, y, z, vx, vy, vz)."""
+    e, s1, s2, s3 = _flight_factors(t, inv_tau)
+    w0 = vx0 - gam * (y0 - yc)
+    y = y0 + vy0 * s1
+    z = z0 + vz0 * s1
+    x = x0 + gam * ((y0 - yc) * t + vy0 * s2) + w0 * s1 - gam * vy0 * s3
+    vx = gam * (y - yc) + e * (w0 - gam * vy0 * t)
+    return x, y, z, vx, vy0 * e, vz0 * e
+
+
+@numba.njit(cache=True)
+def _peculiar_path_bound(vx0, vy0, w0, vz0, t, gam):
+    """Upper bound on the length of the peculiar path int |v - u| over a flight of duration t."""
+    wmax = abs(w0) + abs(gam * vy0) * t
+    return t * math.sqrt(wmax * wmax + vy0 * vy0 + vz0 * vz0)
+
+
+@numba.njit(cache=True)
+def _state_at(pos, vel, loc_t, p, t, inv_tau, gam, yc):
+    """State of particle p at step-local time t, from its last update at loc_t[p]."""
+    return _flight(pos[p, 0], pos[p, 1], pos[p, 2], vel[p, 0], vel[p, 1], vel[p, 2],
+                   t - loc_t[p], inv_tau, gam, yc)
+
+
+@numba.njit(cache=True)
+def _advance(pos, vel, loc_t, path, disp, p, t, inv_tau, gam, yc):
+    """Move particle p to step-local time t along its exact flight (in place)."""
+    dt = t - loc_t[p]
+    if dt <= 0.0:
+        return
+    w0 = vel[p, 0] - gam * (pos[p, 1] - yc)
+    path[p] += _peculiar_path_bound(vel[p, 0], vel[p, 1], w0, vel[p, 2], dt, gam)
+    x, y, z, vx, vy, vz = _flight(pos[p, 0], pos[p, 1], pos[p, 2], vel[p, 0], vel[p, 1], vel[p, 2],
+                                  dt, inv_tau, gam, yc)
+    disp[p, 0] += x - pos[p, 0]
+    disp[p, 1] += y - pos[p, 1]
+    disp[p, 2] += z - pos[p, 2]
+    pos[p, 0] = x
+    pos[p, 1] = y
+    pos[p, 2] = z
+    vel[p, 0] = vx
+    vel[p, 1] = vy
+    vel[p, 2] = vz
+    loc_t[p] = t
+
+
+@numba.njit(cache=True)
+def _image(dx, dy, dz, lx, ly, lz, offset, periodic_y):
+    """Minimum image of the separation (dx, dy, dz) = x_j - x_i, as particles.PeriodicBox does.
+
+    Returns (dx, dy, dz, n): n is the y image index (the partner image sits n Ly higher, shifted
+    by n offset in x and moving n gamma Ly faster).
+    """
+    n = 0.0
+    if periodic_y:
+        n = -math.floor(dy / ly + 0.5)
+        dy += n * ly
+        dx += n * offset
+    dx -= lx * math.floor(dx / lx + 0.5)
+    dz -= lz * math.floor(dz / lz + 0.5)
+    return dx, dy, dz, n
+
+
+@numba.njit(cache=True)
+def _relative(pos, vel, loc_t, i, j, t, inv_tau, gam, yc, lx, ly, lz, offset_t, periodic_y):
+    """Relative position r = x_j - x_i (minimum image) and velocity g at step-local time t."""
+    xi, yi, zi, vxi, vyi, vzi = _state_at(pos, vel, loc_t, i, t, inv_tau, gam, yc)
+    xj, yj, zj, vxj, vyj, vzj = _state_at(pos, vel, loc_t, j, t, inv_tau, gam, yc)
+    rx, ry, rz, n = _image(xj - xi, yj - yi, zj - zi, lx, ly, lz, offset_t, periodic_y)
+    return rx, ry, rz, vxj - vxi + n * gam * ly, vyj - vyi, vzj - vzi
+
+
+@numba.njit(cache=True)
+def _first_contact(rx, ry, rz, gx, gy, gz, sigma, horizon, inv_tau, gam):
+    """First time in [0, horizon] at which |r(t)| = sigma, or inf (conservative advancement).
+
+    r, g: relative position and velocity at time 0, following the relative drag flight
+    (the ODE with u = gam r_y e_x).  A contact counts only while approaching (f' < 0).
+    """
+    s2 = sigma * sigma
+    tol = _CONTACT_TOL * s2
+    w0 = gx - gam * ry
+    wmax = abs(w0) + abs(gam * gy) * horizon
+    gxmax = abs(gam) * (abs(ry) + abs(gy) * horizon) + wmax
+    vmax = math.sqrt(gxmax * gxmax + gy * gy + gz * gz)
+    rmax = math.sqrt(rx * rx + ry * ry + rz * rz) + vmax * horizon
+    amax = inv_tau * math.sqrt(wmax * wmax + gy * gy + gz * gz)
+    m = 2.0 * rmax * amax  # -f'' <= m on [0, horizon]
+    t = 0.0
+    for _ in range(_MAX_ITER):
+        x, y, z, ux, uy, uz = _flight(rx, ry, rz, gx, gy, gz, t, inv_tau, gam, 0.0)
+        f = x * x + y * y + z * z - s2
+        fp = 2.0 * (x * ux + y * uy + z * uz)
+        if f <= tol:
+            if fp < 0.0:
+                return t
+            # in contact and separating: the lower bound f' d - m d^2 / 2 stays positive until 2 f'/m
+            if m == 0.0:
+                return np.inf
+            d = 2.0 * fp / m
+        elif fp <= 0.0:
+            d = 2.0 * f / (math.sqrt(fp * fp + 2.0 * m * f) - fp)
+        else:
+            if m == 0.0:
+                return np.inf
+            d = (math.sqrt(fp * fp + 2.0 * m * f) + fp) / m
+        if d <= 1e-15 * horizon:
+            d = 1e-15 * horizon
+        t += d
+        if t > horizon:
+            return np.inf
+    # a near-grazing approach that did not converge: contact if it is (almost) there
+    x, y, z, ux, uy, uz = _flight(rx, ry, rz, gx, gy, gz, t, inv_tau, gam, 0.0)
+    if x * x + y * y + z * z - s2 < 1e-8 * s2 and x * ux + y * uy + z * uz < 0.0:
+        return t
+    return np.inf
+
+
+@numba.njit(cache=True)
+def _wall_contact(y0, vy0, radius, ly, horizon, inv_tau):
+    """First time in [0, horizon] a sphere touches a wall while moving into it: (t, wall) or (inf, 0).
+
+    y(t) = y0 + vy0 tau_p (1 - exp(-t/tau_p)) is monotone, so the contact time is explicit.
+    wall = -1 for y = 0, -2 for y = Ly.
+    """
+    if vy0 < 0.0:
+        s = (radius - y0) / vy0
+        wall = -1
+    elif vy0 > 0.0:
+        s = (ly - radius - y0) / vy0
+        wall = -2
+    else:
+        return np.inf, 0
+    if s <= 0.0:
+        return 0.0, wall
+    if inv_tau == 0.0:
+        t = s
+    else:
+        arg = s * inv_tau
+        if arg >= 1.0:
+            return np.inf, 0
+        t = -math.log1p(-arg) / inv_tau
+    if t > horizon:
+        return np.inf, 0
+    return t, wall
+
+
+# ----------------------------------------------------------------------------------------
+# Event queue (binary min-heap on time; payload i, j, count_i, count_j)
+# ----------------------------------------------------------------------------------------
+@numba.njit(cache=True)
+def _heap_push(ht, hp, size, t, i, j, ci, cj):
+    """Insert an event; returns the new size (the caller guarantees capacity)."""
+    k = size
+    while k > 0:
+        parent = (k - 1) >> 1
+        if ht[parent] <= t:
+            break
+        ht[k] = ht[parent]
+        hp[k, :] = hp[parent, :]
+        k = parent
+    ht[k] = t
+    hp[k, 0] = i
+    hp[k, 1] = j
+    hp[k, 2] = ci
+    hp[k, 3] = cj
+    return size + 1
+
+
+@numba.njit(cache=True)
+def _heap_pop(ht, hp, size):
+    """Remove the earliest event; returns (t, i, j, ci, cj, new size)."""
+    t, i, j, ci, cj = ht[0], hp[0, 0], hp[0, 1], hp[0, 2], hp[0, 3]
+    size -= 1
+    lt = ht[size]
+    l0, l1, l2, l3 = hp[size, 0], hp[size, 1], hp[size, 2], hp[size, 3]
+    k = 0
+    while True:
+        c = 2 * k + 1
+        if c >= size:
+            break
+        if c + 1 < size and ht[c + 1] < ht[c]:
+            c += 1
+        if ht[c] >= lt:
+            break
+        ht[k] = ht[c]
+        hp[k, :] = hp[c, :]
+        k = c
+    if size > 0:
+        ht[k] = lt
+        hp[k, 0] = l0
+        hp[k, 1] = l1
+        hp[k, 2] = l2
+        hp[k, 3] = l3
+    return t, i, j, ci, cj, size
+
+
+@numba.njit(cache=True)
+def _heap_grow(ht, hp):
+    nt = np.empty(2 * ht.size)
+    npay = np.empty((2 * ht.size, 4), dtype=np.int64)
+    nt[: ht.size] = ht
+    npay[: ht.size] = hp
+    return nt, npay
+
+
+@numba.njit(cache=True)
+def _adjacency(n, pair_i, pair_j):
+    """CSR neighbour lists (ptr (n+1,), idx (2P,)) of a symmetric pair list."""
+    count = np.zeros(n + 1, dtype=np.int64)
+    for k in range(pair_i.size):
+        count[pair_i[k] + 1] += 1
+        count[pair_j[k] + 1] += 1
+    ptr = np.cumsum(count)
+    fill = ptr[:-1].copy()
+    idx = np.empty(2 * pair_i.size, dtype=np.int64)
+    for k in range(pair_i.size):
+        idx[fill[pair_i[k]]] = pair_j[k]
+        fill[pair_i[k]] += 1
+        idx[fill[pair_j[k]]] = pair_i[k]
+        fill[pair_j[k]] += 1
+    return ptr, idx
+
+
+# ----------------------------------------------------------------------------------------
+# One time step (numba)
+# ----------------------------------------------------------------------------------------
+@numba.njit(cache=True)
+def _predict_partners(p, t, dt, pos, vel, loc_t, radii, cnt, nb_ptr, nb_idx, skip,
+                      inv_tau, gam, yc, lx, ly, lz, offset0, periodic_y, walls, ht, hp, size):
+    """Queue the first contacts of particle p (with its neighbours and the walls) after time t."""
+    offset_t = offset0 + gam * ly * t
+    horizon = dt - t
+    for k in range(nb_ptr[p], nb_ptr[p + 1]):
+        q = nb_idx[k]
+        if q == skip:
+            continue
+        rx, ry, rz, gx, gy, gz = _relative(pos, vel, loc_t, p, q, t, inv_tau, gam, yc,
+                                           lx, ly, lz, offset_t, periodic_y)
+        tc = _first_contact(rx, ry, rz, gx, gy, gz, radii[p] + radii[q], horizon, inv_tau, gam)
+        if tc <= horizon:
+            if size == ht.size:
+                ht, hp = _heap_grow(ht, hp)
+            size = _heap_push(ht, hp, size, t + tc, p, q, cnt[p], cnt[q])
+    if walls:
+        x, y, z, vx, vy, vz = _state_at(pos, vel, loc_t, p, t, inv_tau, gam, yc)
+        tw, wall = _wall_contact(y, vy, radii[p], ly, horizon, inv_tau)
+        if tw <= horizon:
+            if size == ht.size:
+                ht, hp = _heap_grow(ht, hp)
+            size = _heap_push(ht, hp, size, t + tw, p, wall, cnt[p], 0)
+    return ht, hp, size
+
+
+@numba.njit(cache=True)
+def _collide_pair(pos, vel, mass, i, j, e, gam, lx, ly, lz, offset_t, periodic_y, virial):
+    """Hard-sphere rebound of i and j at contact (corrected eq 3-40); adds r (x) J to virial (3,3).
+
+    Returns False if the pair is not approaching (nothing is done).
+    """
+    rx, ry, rz, n = _image(pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1], pos[j, 2] - pos[i, 2],
+                           lx, ly, lz, offset_t, periodic_y)
+    r = math.sqrt(rx * rx + ry * ry + rz * rz)
+    kx, ky, kz = rx / r, ry / r, rz / r
+    gn = ((vel[j, 0] + n * gam * ly - vel[i, 0]) * kx + (vel[j, 1] - vel[i, 1]) * ky
+          + (vel[j, 2] - vel[i, 2]) * kz)
+    if gn >= 0.0:
+        return False
+    mu = mass[i] * mass[j] / (mass[i] + mass[j])
+    jn = -(1.0 + e) * mu * gn  # impulse on j along +k (> 0)
+    jx, jy, jz = jn * kx, jn * ky, jn * kz
+    vel[j, 0] += jx / mass[j]
+    vel[j, 1] += jy / mass[j]
+    vel[j, 2] += jz / mass[j]
+    vel[i, 0] -= jx / mass[i]
+    vel[i, 1] -= jy / mass[i]
+    vel[i, 2] -= jz / mass[i]
+    r3 = (rx, ry, rz)
+    j3 = (jx, jy, jz)
+    for a in range(3):
+        for b in range(3):
+            virial[a, b] += r3[a] * j3[b]
+    return True
+
+
+@numba.njit(cache=True)
+def _step_kernel(pos, vel, radii, mass, nb_ptr, nb_idx, pair_i, pair_j, dt, inv_tau, gam,
+                 lx, ly, lz, offset0, walls, e_pp, e_pw, path, disp, virial, wall_impulse,
+                 log_t, log_i, log_j, record, max_events):
+    """Advance all particles by dt with every collision in order; positions are wrapped at the end.
+
+    pos, vel (N,3) in place; path (N,) gains peculiar path-length bounds, disp (N,3) the unwrapped
+    displacements; virial (3,3) gains sum r (x) J, wall_impulse (2,3) the impulses given to the
+    walls.  Returns (collisions, wall collisions, log arrays, log size, status) with status 0 ok,
+    1 too many events.
+    """
+    n = pos.shape[0]
+    yc = 0.5 * ly
+    periodic_y = not walls
+    loc_t = np.zeros(n)
+    cnt = np.zeros(n, dtype=np.int64)
+    cap = 64 + 4 * n
+    ht = np.empty(cap)
+    hp = np.empty((cap, 4), dtype=np.int64)
+    size = 0
+    for k in range(pair_i.size):
+        i, j = pair_i[k], pair_j[k]
+        rx, ry, rz, gx, gy, gz = _relative(pos, vel, loc_t, i, j, 0.0, inv_tau, gam, yc,
+                                           lx, ly, lz, offset0, periodic_y)
+        tc = _first_contact(rx, ry, rz, gx, gy, gz, radii[i] + radii[j], dt, inv_tau, gam)
+        if tc <= dt:
+            if size == ht.size:
+                ht, hp = _heap_grow(ht, hp)
+            size = _heap_push(ht, hp, size, tc, i, j, 0, 0)
+    if walls:
+        for p in range(n):
+            tw, wall = _wall_contact(pos[p, 1], vel[p, 1], radii[p], ly, dt, inv_tau)
+            if tw <= dt:
+                if size == ht.size:
+                    ht, hp = _heap_grow(ht, hp)
+                size = _heap_push(ht, hp, size, tw, p, wall, 0, 0)
+    ncoll = 0
+    nwall = 0
+    nlog = 0
+    events = 0
+    status = 0
+    while size > 0:
+        t, i, j, ci, cj, size = _heap_pop(ht, hp, size)
+        if cnt[i] != ci or (j >= 0 and cnt[j] != cj):
+            continue
+        events += 1
+        if events > max_events:
+            status = 1
+            break
+        _advance(pos, vel, loc_t, path, disp, i, t, inv_tau, gam, yc)
+        if j >= 0:
+            _advance(pos, vel, loc_t, path, disp, j, t, inv_tau, gam, yc)
+            if not _collide_pair(pos, vel, mass, i, j, e_pp, gam, lx, ly, lz,
+                                 offset0 + gam * ly * t, periodic_y, virial):
+                continue
+            cnt[j] += 1
+            ncoll += 1
+        else:
+            w = -1 - j
+            dv = -(1.0 + e_pw) * vel[i, 1]
+            vel[i, 1] += dv
+            wall_impulse[w, 1] -= mass[i] * dv
+            nwall += 1
+        cnt[i] += 1
+        if record:
+            if nlog == log_t.size:
+                log_t = np.concatenate((log_t, np.empty(log_t.size + 16)))
+                log_i = np.concatenate((log_i, np.empty(log_i.size + 16, dtype=np.int64)))
+                log_j = np.concatenate((log_j, np.empty(log_j.size + 16, dtype=np.int64)))
+            log_t[nlog] = t
+            log_i[nlog] = i
+            log_j[nlog] = j
+            nlog += 1
+        ht, hp, size = _predict_partners(i, t, dt, pos, vel, loc_t, radii, cnt, nb_ptr, nb_idx, -1,
+                                         inv_tau, gam, yc, lx, ly, lz, offset0, periodic_y, walls,
+                                         ht, hp, size)
+        if j >= 0:
+            ht, hp, size = _predict_partners(j, t, dt, pos, vel, loc_t, radii, cnt, nb_ptr, nb_idx, i,
+                                             inv_tau, gam, yc, lx, ly, lz, offset0, periodic_y, walls,
+                                             ht, hp, size)
+    for p in range(n):
+        _advance(pos, vel, loc_t, path, disp, p, dt, inv_tau, gam, yc)
+    _wrap_all(pos, vel, lx, ly, lz, offset0 + gam * ly * dt, gam, periodic_y)
+    return ncoll, nwall, log_t, log_i, log_j, nlog, status
+
+
+@numba.njit(cache=True)
+def _wrap_all(pos, vel, lx, ly, lz, offset, gam, periodic_y):
+    """Primary-cell images (PeriodicBox.wrap convention: through y = Ly, x -= offset, v_x -= gam Ly)."""
+    for p in range(pos.shape[0]):
+        if periodic_y:
+            k = math.floor(pos[p, 1] / ly)
+            if pos[p, 1] - k * ly >= ly:
+                k += 1.0
+            if k != 0.0:
+                pos[p, 1] -= k * ly
+                pos[p, 0] -= k * offset
+                vel[p, 0] -= k * gam * ly
+        pos[p, 0] -= lx * math.floor(pos[p, 0] / lx)
+        if pos[p, 0] >= lx:
+            pos[p, 0] -= lx
+        pos[p, 2] -= lz * math.floor(pos[p, 2] / lz)
+        if pos[p, 2] >= lz:
+            pos[p, 2] -= lz
+
+
+# ----------------------------------------------------------------------------------------
+# Time step choice
+# ----------------------------------------------------------------------------------------
+def choose_time_step(domain: Domain, radii: np.ndarray, config: DPSConfig, temperature: float = 0.0) -> float:
+    """dt = min(tau_p, tau_c)/steps_per_time_scale (section 3.4), tau_c from eq 3-43.
+
+    The agitation in tau_c is the larger of the ignited (eq 3-35/3-37) and quenched (eq 3-52)
+    predictions under shear, and at least ``temperature`` (e.g. the initial one).
+    """
+    if config.dt is not None:
+        return float(config.dt)
+    a = float(np.mean(radii))
+    phi = float(np.sum(4.0 / 3.0 * np.pi * radii**3) / domain.volume())
+    gam = abs(domain.shear_rate)
+    tau = config.relaxation_time
+    T = float(temperature)
+    if gam > 0.0 and phi > 0.0:
+        St = gam * tau if math.isfinite(tau) else 1e6
+        try:
+            if config.restitution < 1.0:
+                T_ig = theory.inelastic_temperature(St, phi, config.restitution)
+            else:
+                T_ig = theory.ignited_temperature(St, phi)
+        except (IndexError, ValueError, FloatingPointError):
+            T_ig = 0.0
+        T = max(T, T_ig * (gam * a) ** 2, theory.quenched_temperature(St, phi) * (gam * a) ** 2)
+    scales = [tau] if math.isfinite(tau) else []
+    if T > 0.0 and phi > 0.0:
+        scales.append(theory.collision_time(T, phi, a))
+    if gam > 0.0:
+        # the Lees-Edwards images move gamma Ly per unit time: keep them resolved too
+        scales.append(1.0 / gam)
+    if not scales:
+        raise ValueError("dps: cannot choose dt (no drag, no shear, no agitation): give dt")
+    return min(scales) / config.steps_per_time_scale
+
+
+# ----------------------------------------------------------------------------------------
+# Statistics
+# ----------------------------------------------------------------------------------------
+def fluctuations(domain: Domain, positions: np.ndarray, velocities: np.ndarray) -> np.ndarray:
+    """Velocity fluctuations v'' = v - u(x) about the local fluid velocity (N,3)."""
+    return np.asarray(velocities) - domain.background_velocity(positions)
+
+
+def velocity_covariance(vpp: np.ndarray) -> np.ndarray:
+    """T_ij = <v''_i v''_j> - <v''_i><v''_j> over particles (eq 3-45), shape (3,3)."""
+    mean = vpp.mean(axis=0)
+    return vpp.T @ vpp / vpp.shape[0] - np.outer(mean, mean)
+
+
+def self_diffusivity(t: np.ndarray, msd: np.ndarray, min_points: int = 8,
+                     exponent_tol: float = 0.2) -> float | None:
+    """D = (1/2) d<dx^2>/dt at long times (eq 3-96), or None while the motion is not diffusive.
+
+    t (K,), msd (K,).  A straight-line fit over the second half of the record gives the slope;
+    the record counts as diffusive when the log-log slope over that half is 1 within
+    exponent_tol (ballistic motion gives 2, a caged or quenched one less than 1).
+    """
+    t = np.asarray(t, dtype=float)
+    msd = np.asarray(msd, dtype=float)
+    half = t.size // 2
+    tt, mm = t[half:], msd[half:]
+    if tt.size < min_points or tt[0] <= 0.0 or np.any(mm <= 0.0):
+        return None
+    exponent = np.polyfit(np.log(tt), np.log(mm), 1)[0]
+    if abs(exponent - 1.0) > exponent_tol:
+        return None
+    return float(0.5 * np.polyfit(tt, mm, 1)[0])
+
+
+def _sample(state: DPSState, domain: Domain, masses: np.ndarray, config: DPSConfig) -> float:
+    """Record one sample (time series; accumulators once statistics run); returns instantaneous T."""
+    vpp = fluctuations(domain, state.positions, state.velocities)
+    T_now = float(np.trace(velocity_covariance(vpp)) / 3.0)
+    state.series_t = np.append(state.series_t, state.time)
+    state.series_T = np.append(state.series_T, T_now)
+    if not state.stats_started and state.time >= config.warmup - 1e-12 * max(1.0, abs(config.warmup)):
+        _start_statistics(state)
+    if state.stats_started:
+        state.stats_samples += 1
+        state.stats_sum_v += vpp.sum(axis=0)
+        state.stats_sum_vv += vpp.T @ vpp
+        state.stats_sum_mv += masses @ vpp
+        state.stats_sum_mvv += (vpp * masses[:, None]).T @ vpp
+        std = vpp.std(axis=0)
+        for c in range(3):
+            if std[c] > 0.0:
+                state.stats_pdf[c] += np.histogram((vpp[:, c] - vpp[:, c].mean()) / std[c], bins=PDF_EDGES)[0]
+        state.series_msd = np.vstack([state.series_msd, np.mean(state.displacement**2, axis=0)])
+        state.series_msd_t = np.append(state.series_msd_t, state.time - state.stats_t0)
+    return T_now
+
+
+def _start_statistics(state: DPSState) -> None:
+    state.stats_started = True
+    state.stats_t0 = state.time
+    state.displacement[:] = 0.0
+    state.stats_collisions = 0
+    state.stats_wall_collisions = 0
+    state.stats_virial[:] = 0.0
+    state.stats_wall_impulse[:] = 0.0
+
+
+def statistics(state: DPSState, domain: Domain, radii: np.ndarray, config: DPSConfig) -> dict:
+    """The CONTRACT.md statistics of a run from its accumulators.
+
+    T (3,3), granular_temperature, kinetic_stress (3,3) = <sum m v''v''>/V, collisional_stress
+    (3,3) eq 3-46 (both in units of particle_density), collision_frequency (per particle per time),
+    collision_time (eq 3-4: 1/frequency), D22, D33 (or None), time_series {t, granular_temperature},
+    velocity_pdf {edges, density (3, bins)}, wall_stress (2,3) for a Couette slab.
+    """
+    n = state.positions.shape[0]
+    vol = domain.volume()
+    out: dict = {"samples": state.stats_samples, "averaging_time": state.time - state.stats_t0}
+    if state.stats_samples > 0:
+        count = state.stats_samples * n
+        mean = state.stats_sum_v / count
+        T = state.stats_sum_vv / count - np.outer(mean, mean)
+        mtot = (4.0 / 3.0 * np.pi * np.sum(radii**3) * config.particle_density)
+        mean_m = state.stats_sum_mv / state.stats_samples
+        kin = (state.stats_sum_mvv / state.stats_samples - np.outer(mean_m, mean_m) / mtot) / vol
+        width = np.diff(PDF_EDGES)
+        tot = state.stats_pdf.sum(axis=1, keepdims=True)
+        density = np.divide(state.stats_pdf, tot * width, out=np.zeros_like(state.stats_pdf), where=tot > 0)
+    else:
+        T = np.full((3, 3), np.nan)
+        kin = np.full((3, 3), np.nan)
+        density = np.zeros_like(state.stats_pdf)
+    span = state.time - state.stats_t0
+    out["T"] = T
+    out["granular_temperature"] = float(np.trace(T) / 3.0)
+    out["kinetic_stress"] = kin
+    if state.stats_started and span > 0.0:
+        out["collisional_stress"] = state.stats_virial / (vol * span)
+        freq = 2.0 * state.stats_collisions / (n * span)
+        out["collision_frequency"] = float(freq)
+        out["collision_time"] = float(1.0 / freq) if freq > 0.0 else None
+        if domain.walls:
+            area = domain.size[0] * domain.size[2]
+            out["wall_stress"] = state.stats_wall_impulse / (area * span)
+            out["wall_collision_frequency"] = float(state.stats_wall_collisions / (n * span))
+    else:
+        out["collisional_stress"] = np.full((3, 3), np.nan)
+        out["collision_frequency"] = None
+        out["collision_time"] = None
+    msd = state.series_msd
+    out["D22"] = self_diffusivity(state.series_msd_t, msd[:, 1]) if msd.shape[0] else None
+    out["D33"] = self_diffusivity(state.series_msd_t, msd[:, 2]) if msd.shape[0] else None
+    out["msd"] = {"t": state.series_msd_t.copy(), "msd": msd.copy()}
+    out["time_series"] = {"t": state.series_t.copy(), "granular_temperature": state.series_T.copy()}
+    out["velocity_pdf"] = {"edges": PDF_EDGES.copy(), "density": density}
+    out["volume_fraction"] = float(np.sum(4.0 / 3.0 * np.pi * radii**3) / vol)
+    return out
+
+
+# ----------------------------------------------------------------------------------------
+# Driver
+# ----------------------------------------------------------------------------------------
+def initial_state(domain: Domain, particles: Particles, config: DPSConfig) -> DPSState:
+    """State at t = 0: wrapped positions; velocities given, or the local fluid velocity (thesis 3.4)."""
+    vel = (particles.velocities if particles.velocities is not None
+           else domain.background_velocity(particles.positions))
+    pos, vel = domain.wrap(particles.positions, vel)
+    T0 = float(np.trace(velocity_covariance(fluctuations(domain, pos, vel))) / 3.0) if pos.shape[0] else 0.0
+    dt = choose_time_step(domain, particles.radii, config, T0)
+    return DPSState(positions=np.ascontiguousarray(pos), velocities=np.ascontiguousarray(vel), dt=dt,
+                    skin=config.skin * float(particles.radii.max()), offset=float(domain.offset))
+
+
+def _domain_at(domain: Domain, offset: float) -> Domain:
+    if isinstance(domain, PeriodicBox):
+        return dataclasses.replace(domain, offset=offset)
+    return domain
+
+
+class _PairList:
+    """Verlet list of candidate pairs with the bookkeeping that proves it still covers all contacts."""
+
+    def __init__(self, domain: Domain, radii: np.ndarray, mode: str) -> None:
+        self.domain = domain
+        self.radii = radii
+        self.mode = mode
+        self.rebuilds = 0
+        self.built_at = -1
+
+    def build(self, state: DPSState) -> None:
+        n = state.positions.shape[0]
+        self.cutoff = 2.0 * float(self.radii.max()) + state.skin
+        usable = self.mode == "cells"
+        if usable:
+            half = 0.5 * np.asarray(self.domain.size)[[0, 2] if self.domain.walls else [0, 1, 2]]
+            usable = self.cutoff < half.min()
+        if usable:
+            pi, pj, _ = neighbour_pairs(_domain_at(self.domain, state.offset), state.positions, self.cutoff)
+        else:
+            pi, pj = np.triu_indices(n, k=1)
+        self.pi = np.ascontiguousarray(pi, dtype=np.int64)
+        self.pj = np.ascontiguousarray(pj, dtype=np.int64)
+        self.ptr, self.idx = _adjacency(n, self.pi, self.pj)
+        self.path = np.zeros(n)
+        self.t_build = state.time
+        self.covers_all = not usable
+        self.rebuilds += 1
+        self.built_at = state.step
+
+    def still_valid(self, time: float, skin: float) -> bool:
+        """True if no pair outside the list at build time can have reached contact by ``time``.
+
+        |r(t) - r(t1)| <= path_i + path_j + |gamma| R (t - t1) while |r| <= R = cutoff (the
+        relative velocity is the peculiar-velocity difference plus gamma r_y e_x).
+        """
+        if self.covers_all:
+            return True
+        shear = abs(self.domain.shear_rate) * self.cutoff * (time - self.t_build)
+        return 2.0 * float(self.path.max()) + shear < skin
+
+
+def simulate(
+    domain: Domain,
+    particles: Particles,
+    config: DPSConfig,
+    steps: int,
+    sample_every: int,
+    state: DPSState | None = None,
+    on_sample: Callable[[DPSState, dict], None] | None = None,
+) -> DPSResult:
+    """Run the DPS up to step number ``steps`` (total, so a resumed state continues to it).
+
+    domain: PeriodicBox or CouetteSlab (its shear_rate sets u; its offset the initial LE shift)
+    particles: radii (and initial positions/velocities when ``state`` is None)
+    sample_every: steps between statistics samples (a sample is also taken at step 0)
+    state: a DPSState from an earlier run (its own dt is kept), or None to start afresh
+    on_sample(state, sample): called after each sample, e.g. to checkpoint ``state.to_dict()``;
+        sample = {"t", "granular_temperature", "collisions"}
+    Returns a DPSResult; ``state`` is continued in place when given.
+    """
+    if sample_every < 1:
+        raise ValueError(f"sample_every must be >= 1, got {sample_every}")
+    radii = np.ascontiguousarray(particles.radii, dtype=float)
+    masses = 4.0 / 3.0 * np.pi * radii**3 * config.particle_density
+    if state is None:
+        state = initial_state(domain, particles, config)
+    if state.positions.shape != (radii.size, 3):
+        raise ValueError("state and particles disagree on the number of particles")
+    inv_tau = 0.0 if math.isinf(config.relaxation_time) else 1.0 / config.relaxation_time
+    gam = float(domain.shear_rate)
+    lx, ly, lz = (float(s) for s in domain.size)
+    walls = bool(domain.walls)
+    pairs = _PairList(domain, radii, config.neighbour_search)
+    log_t, log_i, log_j = np.empty(256), np.empty(256, dtype=np.int64), np.empty(256, dtype=np.int64)
+    logs: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    warnings: list[str] = []
+    redone = 0
+    max_events = 1000 * max(radii.size, 10)
+    t_start = _time.perf_counter()
+    steps0 = state.step
+    if state.step == 0 and state.series_t.size == 0:
+        _notify(on_sample, state, _sample(state, domain, masses, config))
+    pairs.build(state)
+    while state.step < steps:
+        backup = (state.positions.copy(), state.velocities.copy(), state.displacement.copy(), pairs.path.copy())
+        while True:
+            virial = np.zeros((3, 3))
+            wall_imp = np.zeros((2, 3))
+            ncoll, nwall, log_t, log_i, log_j, nlog, status = _step_kernel(
+                state.positions, state.velocities, radii, masses, pairs.ptr, pairs.idx, pairs.pi, pairs.pj,
+                state.dt, inv_tau, gam, lx, ly, lz, state.offset, walls, config.restitution, config.e_wall,
+                pairs.path, state.displacement, virial, wall_imp, log_t, log_i, log_j,
+                config.record_collisions, max_events)
+            if status != 0:
+                raise RuntimeError(f"dps: more than {max_events} collisions in step {state.step} "
+                                   "(inelastic collapse or dense clustering); lower dt or raise restitution")
+            if pairs.still_valid(state.time + state.dt, state.skin):
+                break
+            # a contact may have come from outside the list: redo the step with a fresh one
+            redone += 1
+            np.copyto(state.positions, backup[0])
+            np.copyto(state.velocities, backup[1])
+            np.copyto(state.displacement, backup[2])
+            if pairs.built_at == state.step:
+                state.skin *= 2.0
+                logger.info("dps: skin raised to %g (one step moves more than the old skin)", state.skin)
+            pairs.build(state)
+            backup = (backup[0], backup[1], backup[2], pairs.path.copy())
+        state.step += 1
+        state.time = state.step * state.dt
+        state.offset = _domain_at(domain, state.offset + gam * ly * state.dt).offset if not walls else 0.0
+        state.n_collisions += int(ncoll)
+        state.n_wall_collisions += int(nwall)
+        if state.stats_started:
+            state.stats_collisions += int(ncoll)
+            state.stats_wall_collisions += int(nwall)
+            state.stats_virial += virial
+            state.stats_wall_impulse += wall_imp
+        if config.record_collisions and nlog:
+            logs.append(((state.step - 1) * state.dt + log_t[:nlog], log_i[:nlog].copy(), log_j[:nlog].copy()))
+        if state.step % sample_every == 0:
+            _notify(on_sample, state, _sample(state, domain, masses, config))
+    wall = _time.perf_counter() - t_start
+    done = state.step - steps0
+    stats = statistics(state, domain, radii, config)
+    if stats["D22"] is None and state.stats_samples > 0:
+        warnings.append("D22/D33: the mean-square displacement is not yet diffusive; run longer")
+    if gam != 0.0 and isinstance(domain, PeriodicBox) and stats.get("collision_time"):
+        # eq 3-44: a particle should collide many times before crossing the box
+        T = stats["granular_temperature"]
+        if T > 0 and stats["collision_time"] > 0.1 * ly / math.sqrt(T):
+            warnings.append("eq 3-44: collision time not << Ly/sqrt(T); Lees-Edwards crossings may add agitation")
+    timing = {"wall_s": wall, "steps": done, "particle_steps_per_s": done * radii.size / wall if wall > 0 else None,
+              "rebuilds": pairs.rebuilds, "redone_steps": redone, "dt": state.dt}
+    log = None
+    if config.record_collisions:
+        if logs:
+            log = {"t": np.concatenate([l[0] for l in logs]), "i": np.concatenate([l[1] for l in logs]),
+                   "j": np.concatenate([l[2] for l in logs])}
+        else:
+            log = {"t": np.zeros(0), "i": np.zeros(0, dtype=np.int64), "j": np.zeros(0, dtype=np.int64)}
+    logger.info("dps: %d steps of %d spheres in %.2f s (%d collisions, %d list builds, %d steps redone)",
+                done, radii.size, wall, state.n_collisions, pairs.rebuilds, redone)
+    return DPSResult(state=state, statistics=stats, timing=timing, warnings=warnings, collision_log=log)
+
+
+def _notify(on_sample, state: DPSState, T_now: float) -> None:
+    if on_sample is not None:
+        on_sample(state, {"t": state.time, "granular_temperature": T_now, "collisions": state.n_collisions})

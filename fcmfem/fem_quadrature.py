@@ -1,0 +1,297 @@
+"""Quadrature of the FCM envelopes on the cells of a tetrahedral mesh.
+
+Spreading (the right-hand side of the Stokes problem, thesis eq 2-9) and filtering (eqs 2-13,
+2-14, 2-11) are both evaluated on one set of quadrature points x_q with weights w_q:
+
+    b_{i,k} = sum_q w_q f_k(x_q) phi_i(x_q),        u(x_q) = sum_i phi_i(x_q) u_i,
+
+with f from :func:`forcing.spread` and the moments from :func:`forcing.filter_points`.  The
+two operators are transposes of each other, so the FCM mobility built from them is symmetric.
+
+Only the cells an envelope reaches are visited: the cell midpoints sit in a k-d tree (toroidal
+along the periodic axes), a particle's candidate cells are those whose midpoint lies within the
+envelope cutoff plus the largest cell circumradius, and quadrature pairs beyond the cutoff are
+dropped.  Periodic axes use displacements to every image of the particle within the cutoff, so
+an envelope near a face wraps through it (and envelopes wider than half the box still see both
+images).
+
+This module needs numpy, scipy and basix (for the reference element and quadrature rule); it
+works on plain arrays and never touches DOLFINx objects, which stay in ``stokes.py``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+from dataclasses import dataclass
+
+import basix
+import numpy as np
+from scipy.spatial import cKDTree
+
+from . import forcing
+
+log = logging.getLogger(__name__)
+
+#: Smallest and largest automatic quadrature degree (Xiao-Gimbutas rules on tetrahedra).
+MIN_DEGREE, MAX_DEGREE = 4, 12
+
+
+def automatic_degree(h: float, sigma_dipole: float) -> int:
+    """Quadrature degree that resolves the narrowest envelope on cells of edge length h.
+
+    A degree-p rule integrates Gaussian x polynomial integrands with an error that falls like
+    (h / sigma')^(p+1) once a cell spans a few sigma'; measured on the box meshes used here
+    (tests/test_fem_fcm.py), p = 4 + 2 ceil(h / sigma') keeps the envelope mass within 1e-5
+    of 1 for h / sigma' up to 4, and the rule saturates at degree 12.
+    """
+    p = MIN_DEGREE + 2 * int(np.ceil(h / sigma_dipole))
+    return int(min(max(p, MIN_DEGREE), MAX_DEGREE))
+
+
+@dataclass(frozen=True)
+class ReferenceRule:
+    """Quadrature rule and Lagrange basis on the reference tetrahedron.
+
+    Attributes:
+        points: (Q,3) reference quadrature points.
+        weights: (Q,) weights (they sum to the reference volume 1/6).
+        basis: (Q,D) scalar basis functions phi_i at the points, D the dofs per cell.
+        degree: quadrature degree.
+    """
+
+    points: np.ndarray
+    weights: np.ndarray
+    basis: np.ndarray
+    degree: int
+
+    @classmethod
+    def create(cls, element_degree: int, quadrature_degree: int) -> "ReferenceRule":
+        pts, wts = basix.make_quadrature(basix.CellType.tetrahedron, quadrature_degree)
+        tab = lagrange_element(element_degree).tabulate(0, pts)[0, :, :, 0]
+        return cls(pts, wts, tab, quadrature_degree)
+
+
+def lagrange_element(degree: int):
+    """The basix Lagrange element DOLFINx 0.5 builds for ``ufl.FiniteElement("Lagrange", tet, degree)``.
+
+    Degrees 1 and 2 have at most one dof per edge and none on faces, so the dof layout needs
+    no orientation-dependent permutation and the reference tabulation holds on every cell.
+    """
+    if degree not in (1, 2):
+        raise NotImplementedError("envelope quadrature supports Lagrange degree 1 and 2 (Taylor-Hood P2-P1)")
+    return basix.create_element(basix.ElementFamily.P, basix.CellType.tetrahedron, degree,
+                                basix.LagrangeVariant.gll_warped)
+
+
+@dataclass
+class PairSet:
+    """Quadrature point / particle-image pairs inside the envelope cutoffs.
+
+    Attributes:
+        rule: the reference rule the points come from.
+        cells: (U,) local indices (into the mesh's owned cells) of the cells touched.
+        point: (P,) flat index c*Q + q of each pair's point, c indexing ``cells``.
+        particle: (P,) particle index of each pair.
+        d: (P,3) displacement x_q - (Y_n + image shift).
+        weight: (P,) quadrature weight w_q |det J| of the pair's point.
+        point_weight: (U*Q,) weight of every point of the touched cells.
+    """
+
+    rule: ReferenceRule
+    cells: np.ndarray
+    point: np.ndarray
+    particle: np.ndarray
+    d: np.ndarray
+    weight: np.ndarray
+    point_weight: np.ndarray
+
+
+class EnvelopeQuadrature:
+    """Spreading and filtering of Gaussian envelopes on a set of affine tetrahedra.
+
+    Args:
+        vertices: (C,4,3) vertex coordinates of the cells this process integrates over (its
+            owned cells, so that every quadrature point is counted once across processes).
+        cell_dofs: (C,D) block indices of the scalar Lagrange dofs of each cell, in the
+            reference element's order.
+        lengths: (3,) period along each axis, 0 for a non-periodic axis.
+        element_degree: Lagrange degree of the velocity.
+    """
+
+    def __init__(self, vertices: np.ndarray, cell_dofs: np.ndarray, lengths: np.ndarray,
+                 element_degree: int):
+        self.vertices = np.ascontiguousarray(vertices, dtype=float)
+        self.cell_dofs = np.ascontiguousarray(cell_dofs, dtype=np.int64)
+        self.lengths = np.asarray(lengths, dtype=float)
+        self.element_degree = element_degree
+        self._element = lagrange_element(element_degree)
+        self._rules: dict[int, ReferenceRule] = {}
+        self.jacobian = np.swapaxes(self.vertices[:, 1:, :] - self.vertices[:, :1, :], 1, 2)  # (C,3,3)
+        self.volume = np.abs(np.linalg.det(self.jacobian)) if len(self.vertices) else np.zeros(0)
+        self.midpoint = self.vertices.mean(axis=1)
+        self.circumradius = (np.linalg.norm(self.vertices - self.midpoint[:, None, :], axis=2).max()
+                             if len(self.vertices) else 0.0)
+        edges = [self.vertices[:, i] - self.vertices[:, j] for i, j in itertools.combinations(range(4), 2)]
+        self.max_edge = np.max(np.linalg.norm(np.stack(edges, axis=1), axis=2), axis=1) if len(self.vertices) \
+            else np.zeros(0)
+        self._tree = self._build_tree()
+
+    def rule(self, quadrature_degree: int) -> ReferenceRule:
+        """The reference rule of a given degree (cached)."""
+        if quadrature_degree not in self._rules:
+            self._rules[quadrature_degree] = ReferenceRule.create(self.element_degree, quadrature_degree)
+        return self._rules[quadrature_degree]
+
+    # ------------------------------------------------------------------ geometry
+    def _box(self) -> np.ndarray:
+        """k-d tree box: the period on periodic axes, a box far larger than the mesh elsewhere."""
+        extent = np.ptp(self.vertices.reshape(-1, 3), axis=0) if len(self.vertices) else np.ones(3)
+        far = 1e3 * (np.max(extent) + np.max(self.lengths) + 1.0)
+        return np.where(self.lengths > 0, self.lengths, far)
+
+    def _wrap(self, x: np.ndarray) -> np.ndarray:
+        per = self.lengths > 0
+        y = np.array(x, dtype=float, copy=True)
+        y[..., per] = np.mod(y[..., per], self.lengths[per])
+        # mod can return exactly L for tiny negative inputs; the tree needs [0, L)
+        y[..., per] = np.where(y[..., per] >= self.lengths[per], 0.0, y[..., per])
+        return y
+
+    def _build_tree(self):
+        if len(self.midpoint) == 0:
+            return None
+        box = self._box()
+        shift = np.where(self.lengths > 0, 0.0, box / 2 - self.midpoint.mean(axis=0))
+        self._tree_shift = shift
+        return cKDTree(self._wrap(self.midpoint) + shift, boxsize=box)
+
+    def candidate_cells(self, centre: np.ndarray, radius: float) -> np.ndarray:
+        """Owned cells some point of which may lie within ``radius`` of ``centre`` (any image)."""
+        if self._tree is None:
+            return np.zeros(0, dtype=np.int64)
+        q = self._wrap(centre) + self._tree_shift
+        return np.asarray(self._tree.query_ball_point(q, radius + self.circumradius), dtype=np.int64)
+
+    def touched_cells(self, positions: np.ndarray, env: forcing.Envelopes) -> list[np.ndarray]:
+        """Candidate cells of every particle's envelope: a list of N index arrays."""
+        positions = np.asarray(positions, dtype=float).reshape(-1, 3)
+        return [self.candidate_cells(y, rc) for y, rc in zip(positions, env.cutoff)]
+
+    def physical_points(self, cells: np.ndarray, rule: ReferenceRule) -> np.ndarray:
+        """Quadrature points of ``cells``: (len(cells), Q, 3)."""
+        v0 = self.vertices[cells, 0, :]
+        return v0[:, None, :] + np.einsum("cij,qj->cqi", self.jacobian[cells], rule.points)
+
+    def image_shifts(self, cutoff: float) -> np.ndarray:
+        """Lattice shifts (S,3) of the images a displacement's minimum image may need within cutoff."""
+        per_axis = []
+        for length in self.lengths:
+            if length > 0 and cutoff > 0.5 * length:
+                if cutoff >= 1.5 * length:
+                    raise ValueError(f"envelope cutoff {cutoff:.3g} exceeds 1.5 periods ({length:.3g})")
+                per_axis.append((-length, 0.0, length))
+            else:
+                per_axis.append((0.0,))
+        return np.array(list(itertools.product(*per_axis)))
+
+    def pairs(self, positions: np.ndarray, env: forcing.Envelopes, quadrature_degree: int,
+              candidates: list[np.ndarray] | None = None) -> PairSet:
+        """All (quadrature point, particle image) pairs within each particle's cutoff.
+
+        ``candidates`` are the particles' cells from :meth:`touched_cells` (recomputed if None).
+        """
+        positions = np.asarray(positions, dtype=float).reshape(-1, 3)
+        rule = self.rule(quadrature_degree)
+        nq = rule.weights.size
+        cand = self.touched_cells(positions, env) if candidates is None else candidates
+        all_cells = np.concatenate(cand) if cand else np.zeros(0, dtype=np.int64)
+        cells, inverse = np.unique(all_cells, return_inverse=True)
+        pts = self.physical_points(cells, rule)  # (U,Q,3)
+        weights = (self.volume[cells][:, None] * rule.weights[None, :]).reshape(-1)
+        per = self.lengths > 0
+        point_l, part_l, d_l = [], [], []
+        start = 0
+        for n, c in enumerate(cand):
+            local = inverse[start:start + c.size]
+            start += c.size
+            if c.size == 0:
+                continue
+            d0 = pts[local] - positions[n]  # (c,Q,3)
+            d0[..., per] -= self.lengths[per] * np.round(d0[..., per] / self.lengths[per])
+            pid = (local[:, None] * nq + np.arange(nq)[None, :]).reshape(-1)
+            d0 = d0.reshape(-1, 3)
+            for shift in self.image_shifts(env.cutoff[n]):
+                d = d0 + shift
+                keep = np.einsum("pi,pi->p", d, d) < env.cutoff[n] ** 2
+                point_l.append(pid[keep])
+                d_l.append(d[keep])
+                part_l.append(np.full(int(keep.sum()), n, dtype=np.int64))
+        if point_l:
+            point = np.concatenate(point_l)
+            d = np.concatenate(d_l)
+            particle = np.concatenate(part_l)
+        else:
+            point, d, particle = np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0, np.int64)
+        return PairSet(rule, cells, point, particle, d, weights[point], weights)
+
+    # ------------------------------------------------------------------ operators
+    def spread(self, pairs: PairSet, env: forcing.Envelopes, force: np.ndarray | None,
+               dipole: np.ndarray | None, ndofs: int) -> tuple[np.ndarray, np.ndarray]:
+        """Right-hand side b_{i,k} = sum_q w_q f_k(x_q) phi_i(x_q) of eq 2-9.
+
+        Returns:
+            b: (ndofs, 3) local contributions per velocity block (not yet summed across
+                processes), ndofs the number of local blocks.
+            total: (3,) sum_q w_q f(x_q), this process's part of the discrete net force.
+        """
+        nq = pairs.rule.weights.size
+        f_pair = forcing.spread(pairs.d, pairs.particle, env, force, dipole)
+        f_point = np.zeros((pairs.cells.size * nq, 3))
+        np.add.at(f_point, pairs.point, f_pair)
+        wf = (f_point * pairs.point_weight[:, None]).reshape(pairs.cells.size, nq, 3)
+        b_cell = np.einsum("cqk,qi->cik", wf, pairs.rule.basis)  # (U,D,3)
+        b = np.zeros((ndofs, 3))
+        dofs = self.cell_dofs[pairs.cells].reshape(-1)
+        for k in range(3):
+            b[:, k] = np.bincount(dofs, weights=b_cell[:, :, k].reshape(-1), minlength=ndofs)
+        return b, wf.sum(axis=(0, 1))
+
+    def evaluate(self, pairs: PairSet, u_blocks: np.ndarray) -> np.ndarray:
+        """Velocity at each pair's point from block values u_blocks (ndofs,3): (P,3)."""
+        u_cell = u_blocks[self.cell_dofs[pairs.cells]]  # (U,D,3)
+        u_point = np.einsum("qi,cik->cqk", pairs.rule.basis, u_cell).reshape(-1, 3)
+        return u_point[pairs.point]
+
+    def filter(self, pairs: PairSet, env: forcing.Envelopes, u_blocks: np.ndarray,
+               want_strain: bool) -> forcing.Moments:
+        """This process's part of V, Omega, E (eqs 2-13, 2-14, 2-11) of the field u_blocks."""
+        return forcing.filter_points(pairs.d, pairs.particle, pairs.weight, self.evaluate(pairs, u_blocks),
+                                     env, want_strain=want_strain)
+
+    def locate(self, points: np.ndarray, tol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
+        """Owned cell containing each point and its reference coordinates.
+
+        Returns:
+            cell: (M,) cell index, -1 where no owned cell contains the point.
+            xi: (M,3) reference coordinates in that cell.
+        """
+        points = self._wrap(np.asarray(points, dtype=float).reshape(-1, 3))
+        cell = np.full(points.shape[0], -1, dtype=np.int64)
+        xi = np.zeros_like(points)
+        inv = np.linalg.inv(self.jacobian) if len(self.vertices) else None
+        for m, x in enumerate(points):
+            cand = self.candidate_cells(x, 0.0)
+            if cand.size == 0:
+                continue
+            ref = np.einsum("cij,cj->ci", inv[cand], x - self.vertices[cand, 0, :])
+            bary = np.concatenate([1.0 - ref.sum(axis=1, keepdims=True), ref], axis=1)
+            best = int(np.argmax(bary.min(axis=1)))
+            if bary[best].min() >= -tol:
+                cell[m], xi[m] = cand[best], ref[best]
+        return cell, xi
+
+    def evaluate_at(self, cell: np.ndarray, xi: np.ndarray, u_blocks: np.ndarray) -> np.ndarray:
+        """Field u_blocks (ndofs,3) at reference points xi (M,3) of cells (M,) (all >= 0): (M,3)."""
+        tab = self._element.tabulate(0, xi)[0, :, :, 0]  # (M,D)
+        return np.einsum("mi,mik->mk", tab, u_blocks[self.cell_dofs[cell]])

@@ -1,0 +1,573 @@
+"""Short-range pair interactions of FCM particles: the repulsion barrier and lubrication.
+
+Repulsion barrier (thesis section 2-4, eq 2-30).  For two particles closer than R_ref a force
+is added to their monopoles, equal and opposite (Newton's third law)::
+
+    F_i = (F_ref / s) [(R_ref^2 - r^2) / (R_ref^2 - s^2)]^2 d,     d = x_i - x_j,  r = |d| < R_ref,
+
+with s the contact distance.  For equal spheres s = 2a and this is eq 2-30 (whose minus sign
+goes with the thesis's r pointing the other way); it is F_ref at contact and 0 at R_ref.  For
+a bidisperse pair s = a_i + a_j and R_ref = range * (a_i + a_j) / 2, i.e. ``range`` is counted
+in mean radii of the pair, as the scene's ``repulsion.range`` (2.2 gives the thesis's 2.2a).
+A wall of a Couette cell acts on a particle as its mirror image would: r = 2 y or 2 (Ly - y).
+
+Lubrication (thesis section 3-5, eqs 2-44 to 2-51, tables 2-4 and 2-5, after Dance & Maxey
+2003).  FCM with monopoles and dipoles under-resolves the pair resistance of nearly touching
+spheres.  For each pair with centre distance below ``range`` mean radii the pair force
+
+    f_i = -R_c (U_i - U_j),   f_j = -f_i,   R_c = 3 pi mu a [c_1 n n + c_2 (I - n n)],
+
+is added to the monopoles, where c_k = r_k - gamma_k is the exact two-sphere relative
+resistance r_k = -lambda_k (eq 2-49, from the asymptotic forms of table 2-4) minus the one
+FCM already resolves, gamma_k (the polynomials of table 2-5), along the line of centres n
+(k = 1) and across it (k = 2, 3; the pair is torque free, which eliminates the rotations as
+in eq 2-49).  Both are normalised as in eq 2-46: (F_i - F_j) / (6 pi mu a (U_i - U_j)) for
+equal and opposite forces; far apart the value would be 1.
+
+Because U depends on the added forces, the corrected velocities solve
+
+    U = U_FCM(F + D^T f(U)),      i.e. (I + D M D^T R) dU = dU_0
+
+for the relative velocities dU of the close pairs (D: particle -> pair differences, M the FCM
+mobility).  ``lubricated_velocities`` offers the thesis's explicit scheme (steps 1-7 of
+section 3-5: one FCM solve for U*, the forces B of eqs 2-46 to 2-51 from it, a second solve)
+and an implicit one that solves the equation above by GMRES, one FCM solve per iteration,
+preconditioned with each pair's own isolated-pair problem.  The explicit scheme is exactly
+that preconditioner applied once, so for an isolated pair both agree.
+
+Bidisperse pairs: the thesis tabulates equal spheres only.  A pair of radii a_i, a_j is
+mapped onto the equal pair of radius a = 2 a_i a_j / (a_i + a_j) (the harmonic mean), gap
+eps = h / a with h = r - a_i - a_j.  This reproduces the exact leading squeeze force
+6 pi mu (a_i a_j / (a_i + a_j))^2 dU / h for every size ratio and reduces to the thesis for
+equal spheres; the logarithmic and O(1) terms of unequal pairs are only approximated.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+#: Table 2-6: F_ref the thesis found just sufficient to prevent overlaps, per size ratio
+#: lambda = a_L / a_S, with R_ref = 2.2.  Numbers as printed: the thesis does not state the
+#: force unit of its simulations, so these are not converted to any unit system here.
+THESIS_REPULSION_FORCE = {1.0: 0.3, 1.25: 0.4, 2.0: 0.5, 2.5: 0.6}
+
+
+def thesis_repulsion_force(size_ratio: float) -> float:
+    """F_ref of table 2-6 for a size ratio a_L / a_S (linear interpolation, 1 <= ratio <= 2.5).
+
+    The value is dimensionless as printed in the thesis (its force unit is not stated).
+    """
+    ratios = np.array(sorted(THESIS_REPULSION_FORCE))
+    if not ratios[0] <= size_ratio <= ratios[-1]:
+        raise ValueError(f"table 2-6 covers size ratios {ratios[0]} to {ratios[-1]}, got {size_ratio}")
+    return float(np.interp(size_ratio, ratios, [THESIS_REPULSION_FORCE[r] for r in ratios]))
+
+
+# --------------------------------------------------------------------------------------------
+# Pair lists and their forces
+
+
+@dataclass
+class PairForces:
+    """Equal and opposite forces within pairs of particles.
+
+    Attributes:
+        i, j: (P,) particle indices of each pair.
+        separation: (P,3) d = x_i - x_j (minimum image).
+        force: (P,3) force on particle i; particle j receives -force.
+    """
+
+    i: np.ndarray
+    j: np.ndarray
+    separation: np.ndarray
+    force: np.ndarray
+
+    @classmethod
+    def empty(cls) -> "PairForces":
+        return cls(np.zeros(0, int), np.zeros(0, int), np.zeros((0, 3)), np.zeros((0, 3)))
+
+    def __len__(self) -> int:
+        return int(self.i.shape[0])
+
+    def particle_forces(self, n: int) -> np.ndarray:
+        """Net force on every particle, (N,3); sums to zero by construction."""
+        out = np.zeros((n, 3))
+        np.add.at(out, self.i, self.force)
+        np.add.at(out, self.j, -self.force)
+        return out
+
+    def dipole(self) -> np.ndarray:
+        """Pair-force dipole sum_p d_p (x) F_p, (3,3) with [a, b] = sum d_a F_b.
+
+        The particle stress of these forces is -dipole / V (eqs 2-55, 2-61).
+        """
+        return np.einsum("pa,pb->ab", self.separation, self.force)
+
+    def __add__(self, other: "PairForces") -> "PairForces":
+        return PairForces(
+            np.concatenate([self.i, other.i]),
+            np.concatenate([self.j, other.j]),
+            np.concatenate([self.separation, other.separation]),
+            np.concatenate([self.force, other.force]),
+        )
+
+
+def close_pairs(domain, positions: np.ndarray, radii: np.ndarray, range_radii: float):
+    """Pairs (i, j, d) with |d| < range_radii * (a_i + a_j) / 2, from ``particles.pair_cutoff_pairs``."""
+    from .particles import pair_cutoff_pairs
+
+    return pair_cutoff_pairs(domain, positions, radii, range_radii)
+
+
+def _select(pairs, radii: np.ndarray, range_radii: float):
+    """Keep the pairs of a given list that are within range_radii mean radii; arrays i, j, d, r."""
+    i, j, d = (np.asarray(p) for p in pairs)
+    i = i.astype(int).reshape(-1)
+    j = j.astype(int).reshape(-1)
+    d = d.reshape(-1, 3).astype(float)
+    r = np.linalg.norm(d, axis=1)
+    keep = r < range_radii * 0.5 * (radii[i] + radii[j])
+    return i[keep], j[keep], d[keep], r[keep]
+
+
+# --------------------------------------------------------------------------------------------
+# Repulsion barrier, eq 2-30
+
+
+@dataclass(frozen=True)
+class RepulsionBarrier:
+    """Force barrier of eq 2-30.
+
+    Attributes:
+        force: F_ref, force at contact, in the scene's force unit.
+        range: R_ref in mean radii of the pair (2.2 is the thesis's R_ref = 2.2a).
+    """
+
+    force: float
+    range: float = 2.2
+
+    def __post_init__(self):
+        if self.range <= 2.0:
+            raise ValueError(f"repulsion range must exceed contact (2 radii), got {self.range}")
+
+    def magnitude(self, r: np.ndarray, contact: np.ndarray) -> np.ndarray:
+        """|F_b| at centre distances r (P,) for contact distances s (P,); 0 beyond R_ref."""
+        r = np.asarray(r, dtype=float)
+        contact = np.asarray(contact, dtype=float)
+        r_ref = 0.5 * self.range * contact
+        w = (r_ref**2 - r**2) / (r_ref**2 - contact**2)
+        return np.where(r < r_ref, self.force * w**2 * r / contact, 0.0)
+
+
+def repulsion_forces(
+    domain,
+    positions: np.ndarray,
+    radii: np.ndarray,
+    barrier: RepulsionBarrier,
+    pairs=None,
+) -> tuple[np.ndarray, PairForces]:
+    """Barrier forces of eq 2-30 between particles, and from the walls of a Couette cell.
+
+    Args:
+        domain: a ``particles`` domain (``walls``, ``size``; used for the pair search).
+        positions: (N,3) centres.
+        radii: (N,) or scalar radii.
+        barrier: F_ref and R_ref.
+        pairs: optional candidate pairs (i, j, d) with d = x_i - x_j; by default every pair
+            within R_ref is found with ``particles.pair_cutoff_pairs``.
+
+    Returns:
+        (N,3) total barrier force on each particle (the monopoles to add), and the
+        particle-particle pairs with their forces (for the pair-dipole stress).  Wall forces
+        are in the total but not in the pair list: they have no partner particle.
+    """
+    positions = np.asarray(positions, dtype=float)
+    n = positions.shape[0]
+    radii = np.broadcast_to(np.asarray(radii, dtype=float), (n,))
+    if pairs is None:
+        pairs = close_pairs(domain, positions, radii, barrier.range)
+    i, j, d, r = _select(pairs, radii, barrier.range)
+    contact = radii[i] + radii[j]
+    mag = barrier.magnitude(r, contact)
+    # |F| = F_ref w^2 r / s along d/r, i.e. (F_ref / s) w^2 d
+    f = (mag / np.where(r > 0.0, r, 1.0))[:, None] * d
+    pf = PairForces(i, j, d, f)
+    total = pf.particle_forces(n)
+    if getattr(domain, "walls", False):
+        total += wall_repulsion_forces(domain, positions, radii, barrier)
+    return total, pf
+
+
+def wall_repulsion_forces(domain, positions: np.ndarray, radii: np.ndarray, barrier: RepulsionBarrier) -> np.ndarray:
+    """Barrier force (N,3) of the walls y = 0 and y = Ly on each particle, each wall acting
+    like the particle's mirror image (distance 2y or 2(Ly - y), same radius)."""
+    positions = np.asarray(positions, dtype=float)
+    radii = np.broadcast_to(np.asarray(radii, dtype=float), (positions.shape[0],))
+    ly = float(domain.size[1])
+    y = positions[:, 1]
+    out = np.zeros_like(positions)
+    contact = 2.0 * radii
+    out[:, 1] += barrier.magnitude(2.0 * y, contact)
+    out[:, 1] -= barrier.magnitude(2.0 * (ly - y), contact)
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Lubrication resistances, table 2-4, eq 2-49 and table 2-5
+
+#: Table 2-5: gamma^FCM = a0 + a1 eps + a2 eps^2, rows (axial, tangential), for FCM with
+#: monopoles only ("monopole") and with monopoles and dipoles ("dipole").
+FCM_PAIR_RESISTANCE = {
+    "monopole": np.array([[2.7253, -1.4872, 0.7579], [1.7367, -0.6973, 0.4670]]),
+    "dipole": np.array([[4.0699, -4.9662, 3.8485], [1.7597, -0.7747, 0.5565]]),
+}
+
+
+def lubrication_tensors(eps: np.ndarray) -> dict[str, np.ndarray]:
+    """Two equal sphere resistance functions near contact (table 2-4), each of shape eps.
+
+    Keys ``A11i, A11o, A22i, A22o, B23i, B23o, D11i, D11o, D33i, D33o``: "i" is the
+    coefficient of the sphere's own motion (superscript alpha of eq 2-44), "o" of the other
+    sphere's (beta).  They give the hydrodynamic force on a sphere, hence negative self terms.
+    """
+    e = np.asarray(eps, dtype=float)
+    ln = np.log(e)
+    eln = e * ln
+    return {
+        "A11i": -0.25 / e + 9.0 / 40.0 * ln + 3.0 / 112.0 * eln - 0.995,
+        "A11o": 0.25 / e - 9.0 / 40.0 * ln - 3.0 / 112.0 * eln + 0.350,
+        "A22i": ln / 6.0 - 0.92,
+        "A22o": -ln / 6.0 + 0.274,
+        "B23i": -ln / 6.0 - eln / 12.0 - 0.159,
+        "B23o": ln / 6.0 + eln / 12.0 + 0.001,
+        "D11i": eln / 8.0 - 1.052,
+        "D11o": -eln / 8.0 - 0.15,
+        "D33i": ln / 5.0 + 47.0 / 250.0 * eln - 0.703,
+        "D33o": -ln / 20.0 - 31.0 / 500.0 * eln - 0.027,
+    }
+
+
+def exact_pair_resistance(eps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact relative resistances r_k = -lambda_k (eq 2-49) of two torque-free equal spheres.
+
+    r_1 along the line of centres, r_2 = r_3 across it, normalised as eq 2-46.  The couplings
+    C of eq 2-44 follow from the symmetry of the resistance matrix: 8 pi mu a^2 C_32 =
+    6 pi mu a^2 B_23, so C_32 = (3/4) B_23.  Returns two arrays of the shape of eps.
+    """
+    t = lubrication_tensors(eps)
+    lam1 = t["A11i"] - t["A11o"]
+    a22 = t["A22i"] - t["A22o"]
+    b23 = t["B23i"] - t["B23o"]
+    d33 = t["D33i"] - t["D33o"]
+    lam2 = a22 - 0.75 * b23**2 / d33
+    return -lam1, -lam2
+
+
+def fcm_pair_resistance(eps: np.ndarray, model: str = "dipole") -> tuple[np.ndarray, np.ndarray]:
+    """Relative pair resistance gamma_k^FCM(eps) FCM itself resolves (table 2-5), axial and tangential."""
+    if model not in FCM_PAIR_RESISTANCE:
+        raise ValueError(f"model must be one of {tuple(FCM_PAIR_RESISTANCE)}, got {model!r}")
+    c = FCM_PAIR_RESISTANCE[model]
+    e = np.asarray(eps, dtype=float)
+    return tuple(c[k, 0] + c[k, 1] * e + c[k, 2] * e**2 for k in range(2))
+
+
+def lubrication_correction(eps: np.ndarray, model: str = "dipole") -> tuple[np.ndarray, np.ndarray]:
+    """Resistance FCM misses, c_k = max(r_k - gamma_k, 0), axial and tangential (shape of eps).
+
+    Clipping at zero keeps the corrected mobility problem positive definite where the
+    asymptotic forms of table 2-4 fall below the FCM polynomials (larger gaps, outside the
+    lubrication range the thesis used).
+    """
+    r1, r2 = exact_pair_resistance(eps)
+    g1, g2 = fcm_pair_resistance(eps, model)
+    return np.maximum(r1 - g1, 0.0), np.maximum(r2 - g2, 0.0)
+
+
+def equivalent_radius(ai: np.ndarray, aj: np.ndarray) -> np.ndarray:
+    """Radius of the equal pair a bidisperse pair is mapped onto: 2 a_i a_j / (a_i + a_j)."""
+    ai = np.asarray(ai, dtype=float)
+    aj = np.asarray(aj, dtype=float)
+    return 2.0 * ai * aj / (ai + aj)
+
+
+@dataclass(frozen=True)
+class Lubrication:
+    """Lubrication model of section 3-5.
+
+    Attributes:
+        range: pairs closer than ``range`` mean radii are corrected (2.2: eps <= 0.2).
+        viscosity: fluid viscosity mu.
+        model: which FCM resistance of table 2-5 to subtract, "dipole" for FCM with
+            stresslets, "monopole" without (torques do not change the force-driven pair
+            resistance).
+        min_gap: eps is clipped below at this value so that overlapping or touching pairs
+            get a large but finite resistance.
+    """
+
+    range: float = 2.2
+    viscosity: float = 1.0
+    model: str = "dipole"
+    min_gap: float = 1e-3
+
+    def __post_init__(self):
+        if self.range <= 2.0:
+            raise ValueError(f"lubrication range must exceed contact (2 radii), got {self.range}")
+        if self.model not in FCM_PAIR_RESISTANCE:
+            raise ValueError(f"model must be one of {tuple(FCM_PAIR_RESISTANCE)}")
+        if self.range > 2.6:
+            log.warning("lubrication range %.3g radii: table 2-4's asymptotic forms are meant for eps << 1",
+                        self.range)
+
+    def gap(self, r: np.ndarray, ai: np.ndarray, aj: np.ndarray) -> np.ndarray:
+        """Dimensionless gap eps = (r - a_i - a_j) / a_eq, clipped at ``min_gap``. Shape of r."""
+        eps = (np.asarray(r, dtype=float) - ai - aj) / equivalent_radius(ai, aj)
+        if np.any(eps < 0.0):
+            log.warning("lubrication: %d overlapping pair(s), gap clipped to %g", int(np.sum(eps < 0.0)), self.min_gap)
+        return np.maximum(eps, self.min_gap)
+
+    def resistance(self, d: np.ndarray, ai: np.ndarray, aj: np.ndarray) -> np.ndarray:
+        """Correction resistances R_c (P,3,3) such that f_i = -R_c (U_i - U_j), for separations d (P,3)."""
+        d = np.asarray(d, dtype=float).reshape(-1, 3)
+        r = np.linalg.norm(d, axis=1)
+        eps = self.gap(r, ai, aj)
+        c1, c2 = lubrication_correction(eps, self.model)
+        nn = np.einsum("pa,pb->pab", d, d) / (r**2)[:, None, None]
+        scale = 3.0 * np.pi * self.viscosity * equivalent_radius(ai, aj)
+        return scale[:, None, None] * (c1[:, None, None] * nn + c2[:, None, None] * (np.eye(3) - nn))
+
+    def fcm_relative_mobility(self, d: np.ndarray, ai: np.ndarray, aj: np.ndarray) -> np.ndarray:
+        """Relative mobility of an isolated pair in FCM, (P,3,3): dU = M_pair f for forces +f, -f."""
+        d = np.asarray(d, dtype=float).reshape(-1, 3)
+        r = np.linalg.norm(d, axis=1)
+        g1, g2 = fcm_pair_resistance(self.gap(r, ai, aj), self.model)
+        nn = np.einsum("pa,pb->pab", d, d) / (r**2)[:, None, None]
+        scale = 1.0 / (3.0 * np.pi * self.viscosity * equivalent_radius(ai, aj))
+        return scale[:, None, None] * (nn / g1[:, None, None] + (np.eye(3) - nn) / g2[:, None, None])
+
+
+@dataclass
+class LubricationPairs:
+    """Close pairs with their correction resistances (state of one configuration).
+
+    Attributes:
+        i, j: (P,) indices; separation: (P,3) d = x_i - x_j.
+        resistance: (P,3,3) R_c.  offset: (P,3) background velocity jump between the
+            particle j and its image next to i (Lees-Edwards), added to U_i - U_j.
+    """
+
+    i: np.ndarray
+    j: np.ndarray
+    separation: np.ndarray
+    resistance: np.ndarray
+    offset: np.ndarray
+
+    def relative_velocity(self, velocity: np.ndarray) -> np.ndarray:
+        """U_i - U_j of each pair, (P,3), with the image's velocity jump."""
+        return velocity[self.i] - velocity[self.j] + self.offset
+
+    def forces(self, velocity: np.ndarray) -> PairForces:
+        """Correction forces for particle velocities (N,3): f_i = -R_c (U_i - U_j)."""
+        f = -np.einsum("pab,pb->pa", self.resistance, self.relative_velocity(velocity))
+        return PairForces(self.i, self.j, self.separation, f)
+
+
+def lubrication_pairs(
+    domain,
+    positions: np.ndarray,
+    radii: np.ndarray,
+    lubrication: Lubrication,
+    pairs=None,
+) -> LubricationPairs:
+    """Close pairs of a configuration and their correction resistances.
+
+    Args:
+        domain: a ``particles`` domain; its ``background_velocity`` supplies the velocity jump
+            across Lees-Edwards boundaries (the thesis adds/subtracts L gamma there).
+        positions: (N,3); radii: (N,) or scalar.
+        lubrication: the model.
+        pairs: optional candidate pairs (i, j, d); by default ``particles.pair_cutoff_pairs``.
+    """
+    positions = np.asarray(positions, dtype=float)
+    n = positions.shape[0]
+    radii = np.broadcast_to(np.asarray(radii, dtype=float), (n,))
+    if pairs is None:
+        pairs = close_pairs(domain, positions, radii, lubrication.range)
+    i, j, d, _ = _select(pairs, radii, lubrication.range)
+    if i.size == 0:
+        return LubricationPairs(i, j, d, np.zeros((0, 3, 3)), np.zeros((0, 3)))
+    # the image of j next to i sits at x_i - d; a linear background differs there by a jump
+    offset = np.asarray(domain.background_velocity(positions[j]), dtype=float) - np.asarray(
+        domain.background_velocity(positions[i] - d), dtype=float
+    )
+    res = lubrication.resistance(d, radii[i], radii[j])
+    return LubricationPairs(i, j, d, res, offset)
+
+
+def lubrication_forces(
+    domain,
+    positions: np.ndarray,
+    radii: np.ndarray,
+    velocities: np.ndarray,
+    lubrication: Lubrication,
+    pairs=None,
+) -> tuple[np.ndarray, PairForces]:
+    """Correction forces for given particle velocities (N,3): totals (N,3) and the pair list."""
+    lp = lubrication_pairs(domain, positions, radii, lubrication, pairs)
+    pf = lp.forces(np.asarray(velocities, dtype=float))
+    return pf.particle_forces(np.asarray(positions).shape[0]), pf
+
+
+# --------------------------------------------------------------------------------------------
+# The coupled FCM + lubrication problem
+
+MobilityFn = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
+@dataclass
+class LubricatedResult:
+    """Particle motion with lubrication corrections.
+
+    Attributes:
+        velocity, angular_velocity: (N,3); stresslet: (N,3,3) as returned by the mobility.
+        pair_forces: the lubrication forces (for the pair-dipole stress).
+        mobility_calls: FCM mobility solves used; iterations: GMRES iterations (implicit).
+        residual: relative residual of the pair equations (0 for no pairs; not computed
+            for the explicit scheme, reported as nan).
+    """
+
+    velocity: np.ndarray
+    angular_velocity: np.ndarray
+    stresslet: np.ndarray
+    pair_forces: PairForces
+    mobility_calls: int = 0
+    iterations: int = 0
+    residual: float = 0.0
+    info: dict = field(default_factory=dict)
+
+
+def lubricated_velocities(
+    mobility_fn: MobilityFn,
+    domain,
+    positions: np.ndarray,
+    radii: np.ndarray,
+    lubrication: Lubrication,
+    force: np.ndarray | None = None,
+    torque: np.ndarray | None = None,
+    pairs=None,
+    scheme: str = "implicit",
+    rtol: float = 1e-6,
+    maxiter: int = 30,
+) -> LubricatedResult:
+    """FCM velocities with the lubrication forces of section 3-5 added to the monopoles.
+
+    Args:
+        mobility_fn: ``(force (N,3), torque (N,3)) -> (V, Omega, S)``, the FCM mobility
+            solve (background flow included), e.g. a wrapper of ``mobility.solve_mobility``.
+            Only differences of its outputs are used, so it may be affine in the forces.
+        domain, positions (N,3), radii: the configuration.
+        lubrication: the model (range, viscosity, which FCM resistance to subtract).
+        force, torque: (N,3) other forces and torques (external, repulsion), or None.
+        pairs: optional candidate pairs (i, j, d).
+        scheme: "explicit" (the thesis: 2 solves, forces from the first solve's velocities)
+            or "implicit" (the coupled equation solved to ``rtol`` by right-preconditioned
+            GMRES, one solve per iteration, the first solve included).
+        rtol, maxiter: GMRES tolerance on the pair relative velocities, and its limit.
+
+    With no pair in range this is one call of ``mobility_fn``.
+    """
+    if scheme not in ("explicit", "implicit"):
+        raise ValueError(f"scheme must be 'explicit' or 'implicit', got {scheme!r}")
+    positions = np.asarray(positions, dtype=float)
+    n = positions.shape[0]
+    radii = np.broadcast_to(np.asarray(radii, dtype=float), (n,))
+    f_ext = np.zeros((n, 3)) if force is None else np.array(force, dtype=float).reshape(n, 3)
+    t_ext = np.zeros((n, 3)) if torque is None else np.array(torque, dtype=float).reshape(n, 3)
+
+    base = tuple(np.asarray(a, dtype=float) for a in mobility_fn(f_ext, t_ext))
+    lp = lubrication_pairs(domain, positions, radii, lubrication, pairs)
+    npair = len(lp.i)
+    if npair == 0:
+        return LubricatedResult(*base, pair_forces=PairForces.empty(), mobility_calls=1)
+
+    # pair-local preconditioner: the exact inverse of each isolated pair's problem
+    m_pair = lubrication.fcm_relative_mobility(lp.separation, radii[lp.i], radii[lp.j])
+    precond = np.linalg.inv(np.eye(3) + np.einsum("pab,pbc->pac", m_pair, lp.resistance))
+    du0 = lp.relative_velocity(base[0])
+
+    def apply_precond(v: np.ndarray) -> np.ndarray:
+        return np.einsum("pab,pb->pa", precond, v.reshape(npair, 3))
+
+    def response(x: np.ndarray):
+        """Mobility response (V, Omega, S) to the pair forces -R x (x: pair velocities)."""
+        f = PairForces(lp.i, lp.j, lp.separation, -np.einsum("pab,pb->pa", lp.resistance, x.reshape(npair, 3)))
+        out = mobility_fn(f_ext + f.particle_forces(n), t_ext)
+        return tuple(np.asarray(a, dtype=float) - b for a, b in zip(out, base))
+
+    if scheme == "explicit":
+        x = apply_precond(du0)
+        delta = response(x)
+        result = tuple(b + dl for b, dl in zip(base, delta))
+        return LubricatedResult(*result, pair_forces=_pair_forces(lp, x),
+                                mobility_calls=2, iterations=1, residual=float("nan"))
+
+    x, delta, its, res = _gmres_pairs(du0.reshape(-1), apply_precond, response, lp, rtol, maxiter)
+    calls = 1 + its
+    if res > rtol:
+        log.warning("lubrication GMRES stopped after %d iterations, residual %.2e", its, res)
+    result = tuple(b + dl for b, dl in zip(base, delta))
+    return LubricatedResult(*result, pair_forces=_pair_forces(lp, x), mobility_calls=calls,
+                            iterations=its, residual=float(res))
+
+
+def _pair_forces(lp: LubricationPairs, x: np.ndarray) -> PairForces:
+    """Pair forces -R x for pair relative velocities x (P*3,)."""
+    x = x.reshape(-1, 3)
+    return PairForces(lp.i, lp.j, lp.separation, -np.einsum("pab,pb->pa", lp.resistance, x))
+
+
+def _gmres_pairs(b, apply_precond, response, lp, rtol, maxiter):
+    """Right-preconditioned GMRES for (I + D M D^T R) x = b on the pair relative velocities.
+
+    Each Krylov vector's mobility response (V, Omega, S) is kept, so the solution's particle
+    motion is their combination with the GMRES coefficients: no extra solve at the end.
+    Returns x (P*3,), the response tuple, iterations, relative residual.
+    """
+    bnorm = np.linalg.norm(b)
+    if bnorm == 0.0:
+        zeros = tuple(np.zeros_like(a) for a in response(np.zeros_like(b)))
+        return np.zeros_like(b), zeros, 1, 0.0
+    basis = [b / bnorm]
+    z_list, resp_list = [], []
+    h = np.zeros((maxiter + 1, maxiter))
+    y = np.zeros(0)
+    res = 1.0
+    its = 0
+    for k in range(maxiter):
+        z = apply_precond(basis[k]).reshape(-1)
+        resp = response(z)
+        # A z = z + D M D^T R z, and resp = M D^T (-R z)
+        w = z - (resp[0][lp.i] - resp[0][lp.j]).reshape(-1)
+        z_list.append(z)
+        resp_list.append(resp)
+        for m in range(k + 1):
+            h[m, k] = np.dot(basis[m], w)
+            w = w - h[m, k] * basis[m]
+        h[k + 1, k] = np.linalg.norm(w)
+        its = k + 1
+        rhs = np.zeros(k + 2)
+        rhs[0] = bnorm
+        y, *_ = np.linalg.lstsq(h[: k + 2, : k + 1], rhs, rcond=None)
+        res = np.linalg.norm(rhs - h[: k + 2, : k + 1] @ y) / bnorm
+        if res <= rtol or h[k + 1, k] <= 1e-14 * bnorm:
+            break
+        basis.append(w / h[k + 1, k])
+    x = sum(yk * zk for yk, zk in zip(y, z_list))
+    resp = tuple(sum(yk * r[c] for yk, r in zip(y, resp_list)) for c in range(3))
+    return x, resp, its, res

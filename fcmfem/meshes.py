@@ -1,0 +1,69 @@
+"""Tetrahedral meshes of the fluid domain: structured boxes and gmsh files.
+
+Both kinds of domain are the box [0,Lx] x [0,Ly] x [0,Lz]; the periodic faces are tied by
+dolfinx_mpc constraints in ``stokes.py``, which match degrees of freedom geometrically, so a
+mesh must have matching nodes on opposite periodic faces (``create_box`` does by construction,
+``meshes/couette_graded.py`` uses gmsh periodic surfaces).
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from dolfinx import mesh as dmesh
+
+log = logging.getLogger(__name__)
+
+
+def box_mesh(comm: MPI.Comm, size: np.ndarray, cells: tuple[int, int, int]) -> dmesh.Mesh:
+    """Structured tetrahedral mesh of [0,Lx]x[0,Ly]x[0,Lz] with cells[i] cubes along axis i (6 tets each)."""
+    size = np.asarray(size, dtype=float)
+    return dmesh.create_box(comm, [np.zeros(3), size], [int(c) for c in cells], dmesh.CellType.tetrahedron)
+
+
+def read_gmsh(path: str | Path, comm: MPI.Comm) -> dmesh.Mesh:
+    """Read a linear tetrahedral mesh from a gmsh ``.msh`` file (rank 0 reads, then distributes).
+
+    The file needs a physical group on its volume (``model_to_mesh`` keeps only tagged cells).
+    DOLFINx 0.5.2's ``gmshio.read_from_msh`` cannot be used: it returns an undefined name.
+    """
+    import gmsh
+    from dolfinx.io import gmshio
+
+    path = Path(path)
+    if comm.rank == 0 and not path.is_file():
+        raise FileNotFoundError(f"mesh file {path} not found")
+    initialized_here = not gmsh.isInitialized()
+    if initialized_here:
+        gmsh.initialize()
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        if comm.rank == 0:
+            gmsh.model.add("fcmfem")
+            gmsh.merge(str(path))
+        msh, _, _ = gmshio.model_to_mesh(gmsh.model, comm, 0, gdim=3)
+    finally:
+        if comm.rank == 0:
+            gmsh.model.remove()
+        if initialized_here:
+            gmsh.finalize()
+    nodes_per_cell = msh.geometry.dofmap.links(0).size if msh.topology.index_map(3).size_local else 4
+    if nodes_per_cell != 4:
+        raise ValueError(f"{path}: only linear tetrahedra are supported")
+    log.info("read %s: %d cells", path, msh.topology.index_map(3).size_global)
+    return msh
+
+
+def bounding_box(msh: dmesh.Mesh) -> tuple[np.ndarray, np.ndarray]:
+    """Global lower and upper corners of the mesh: two (3,) arrays."""
+    x = msh.geometry.x
+    lo = x.min(axis=0) if x.size else np.full(3, np.inf)
+    hi = x.max(axis=0) if x.size else np.full(3, -np.inf)
+    glo, ghi = np.empty(3), np.empty(3)
+    msh.comm.Allreduce(np.ascontiguousarray(lo, dtype=float), glo, op=MPI.MIN)
+    msh.comm.Allreduce(np.ascontiguousarray(hi, dtype=float), ghi, op=MPI.MAX)
+    return glo, ghi

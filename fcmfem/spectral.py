@@ -1,0 +1,575 @@
+"""FFT Stokes solver of the FCM disturbance flow in a triply periodic box.
+
+This is the solver the thesis used (section 2-2, point 4): the force density of eq 2-9,
+
+    f_i(x) = sum_n F_i Delta(x - Y_n) + G_ij d/dx_j Delta'(x - Y_n),
+
+is sampled on a uniform grid of nx x ny x nz points x_q = (i dx, j dy, k dz), transformed by real
+FFTs, and the Stokes equations (2-1, 2-2) are solved mode by mode,
+
+    u_hat(k) = (I - k k / k^2) f_hat(k) / (mu k^2),     u_hat(0) = 0,
+
+i.e. the mean force density is removed and the disturbance has zero mean velocity (the
+convention every periodic backend of this project reports).  The particle moments V, Omega, E
+(eqs 2-11, 2-13, 2-14) are filtered back with the *same* truncated kernels at the *same* grid
+points, weight dx dy dz, as :func:`fcmfem.forcing.filter_points` defines them.  Spreading and
+filtering are then exact adjoints and the discrete operator is real symmetric (the Nyquist planes
+are zeroed so that every retained mode k has its partner -k), hence a symmetric mobility matrix.
+
+Spreading and filtering loop over particles and over the grid points inside each particle's
+cutoff sphere (``truncation * sigma``), with periodic wrap: cost O(N (cutoff/dx)^3), linear in N.
+The Gaussians are separable, so per particle only 1D exponentials are evaluated; the 3D loop is
+multiplications.  Spreading runs in parallel over (x, y) blocks coloured so that no two blocks
+of one colour touch the same grid points; filtering runs in parallel over particles.
+
+A sampled Gaussian of width sigma >= ~1.5 dx integrates to 1 to many digits (the trapezoid rule
+on a periodic grid is spectrally accurate: relative error ~ exp(-2 pi^2 sigma^2 / dx^2)), and the
+modes lost beyond the Nyquist wavenumber weigh ~ exp(-pi^2 sigma^2 / dx^2): results converge
+exponentially with the grid.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+import scipy.fft
+
+from . import forcing
+from .forcing import Envelopes, Moments, velocity_gradient_moments_to
+
+log = logging.getLogger(__name__)
+
+#: sigma/dx below which an envelope counts as under-resolved (the thesis used sigma = 1.5 dx).
+MIN_POINTS_PER_SIGMA = 1.0
+#: sigma/dx of the thesis's runs, quoted in warnings as the recommended resolution.
+THESIS_POINTS_PER_SIGMA = 1.5
+
+
+# ----------------------------------------------------------------------------------------------
+# Grid geometry of one particle: its stencil along one axis
+# ----------------------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True, inline="always")
+def _axis_window(y: float, cutoff: float, h: float, n: int) -> tuple[int, int]:
+    """First unwrapped grid index and count of the points with |i h - y| <= cutoff.
+
+    At most n points are returned (those in (y - L/2, y + L/2]) so that a grid point is never
+    visited twice when the cutoff exceeds half the box: every point then carries its minimum
+    image displacement, as in ``forcing``.
+    """
+    lo = math.ceil((y - cutoff) / h)
+    hi = math.floor((y + cutoff) / h)
+    if hi - lo + 1 > n:
+        lo = math.floor((y - 0.5 * n * h) / h) + 1
+        hi = lo + n - 1
+    return lo, hi - lo + 1
+
+
+@numba.njit(cache=True, inline="always")
+def _axis_factors(y, lo, count, h, n, sigma_m, sigma_d, d, em, ed, idx):
+    """Fill displacements d, 1D Gaussian factors em (width sigma_m), ed (sigma_d), wrapped indices."""
+    am = -0.5 / (sigma_m * sigma_m)
+    ad = -0.5 / (sigma_d * sigma_d)
+    for i in range(count):
+        g = lo + i
+        x = g * h - y
+        d[i] = x
+        em[i] = math.exp(am * x * x)
+        ed[i] = math.exp(ad * x * x)
+        idx[i] = g % n
+
+
+# ----------------------------------------------------------------------------------------------
+# Spreading (eq 2-9) and filtering (eqs 2-11, 2-13, 2-14) kernels
+# ----------------------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True)
+def _stencil(p, pos, sig_m, sig_d, cut, h, shape):
+    """Separable stencil of particle p: per-axis displacements, 1D Gaussian factors, wrapped indices.
+
+    Returns (dx, dy, dz, exm, eym, ezm, exd, eyd, ezdd, ix, iy, iz, loz) where e?m use the monopole
+    width, e?d the dipole width, and ezdd = ezd * dz (the z profile of the dipole gradient).
+    """
+    nx, ny, nz = shape
+    hx, hy, hz = h
+    rc = cut[p]
+    lox, mx = _axis_window(pos[p, 0], rc, hx, nx)
+    loy, my = _axis_window(pos[p, 1], rc, hy, ny)
+    loz, mz = _axis_window(pos[p, 2], rc, hz, nz)
+    sm, sd = sig_m[p], sig_d[p]
+    dx, exm, exd, ix = np.empty(mx), np.empty(mx), np.empty(mx), np.empty(mx, np.int64)
+    dy, eym, eyd, iy = np.empty(my), np.empty(my), np.empty(my), np.empty(my, np.int64)
+    dz, ezm, ezd, iz = np.empty(mz), np.empty(mz), np.empty(mz), np.empty(mz, np.int64)
+    _axis_factors(pos[p, 0], lox, mx, hx, nx, sm, sd, dx, exm, exd, ix)
+    _axis_factors(pos[p, 1], loy, my, hy, ny, sm, sd, dy, eym, eyd, iy)
+    _axis_factors(pos[p, 2], loz, mz, hz, nz, sm, sd, dz, ezm, ezd, iz)
+    return dx, dy, dz, exm, eym, ezm, exd, eyd, ezd, ezd * dz, ix, iy, iz, loz
+
+
+@numba.njit(cache=True, inline="always")
+def _row_range(yz, r2, rc2, hz, loz, mz):
+    """Stencil positions [k0, k1) of the z-row at squared in-plane distance r2 inside the cutoff sphere."""
+    s = math.sqrt(rc2 - r2)
+    k0 = max(0, math.ceil((yz - s) / hz) - loz)
+    k1 = min(mz, math.floor((yz + s) / hz) - loz + 1)
+    return k0, k1
+
+
+@numba.njit(cache=True, fastmath=True)
+def _spread_one(p, pos, sig_m, sig_d, cut, force, gs, h, shape, fx, fy, fz, use_f, use_g):
+    """Add particle p's force density F Delta + G . grad Delta' (eq 2-9) to the grid fx, fy, fz.
+
+    gs is the (N,3,3) array -G / sigma'^2, so that G_ij d_j Delta' = gs_ij (x_j - Y_j) Delta'.
+    Along a z-row the density is A ezm + B ezd + C ezd*dz with row constants A, B, C (3-vectors).
+    """
+    nz = shape[2]
+    hz = h[2]
+    dx, dy, dz, exm, eym, ezm, exd, eyd, ezd, ezdd, ix, iy, iz, loz = _stencil(p, pos, sig_m, sig_d, cut, h, shape)
+    sm, sd = sig_m[p], sig_d[p]
+    cm = (2.0 * math.pi * sm * sm) ** -1.5 if use_f else 0.0
+    cd = (2.0 * math.pi * sd * sd) ** -1.5 if use_g else 0.0
+    rc2 = cut[p] * cut[p]
+    mz = dz.size
+    for a in range(dx.size):
+        for b in range(dy.size):
+            r2 = dx[a] * dx[a] + dy[b] * dy[b]
+            if r2 > rc2:
+                continue
+            k0, k1 = _row_range(pos[p, 2], r2, rc2, hz, loz, mz)
+            gm = cm * exm[a] * eym[b]
+            gd = cd * exd[a] * eyd[b]
+            a0, a1, a2 = force[p, 0] * gm, force[p, 1] * gm, force[p, 2] * gm
+            b0 = (gs[p, 0, 0] * dx[a] + gs[p, 0, 1] * dy[b]) * gd
+            b1 = (gs[p, 1, 0] * dx[a] + gs[p, 1, 1] * dy[b]) * gd
+            b2 = (gs[p, 2, 0] * dx[a] + gs[p, 2, 1] * dy[b]) * gd
+            c0, c1, c2 = gs[p, 0, 2] * gd, gs[p, 1, 2] * gd, gs[p, 2, 2] * gd
+            i, j = ix[a], iy[b]
+            c = k0
+            while c < k1:
+                # contiguous run of grid indices up to the periodic wrap
+                k = iz[c]
+                seg = min(k1 - c, nz - k)
+                for t in range(seg):
+                    e1, e2, e3 = ezm[c + t], ezd[c + t], ezdd[c + t]
+                    fx[i, j, k + t] += a0 * e1 + b0 * e2 + c0 * e3
+                    fy[i, j, k + t] += a1 * e1 + b1 * e2 + c1 * e3
+                    fz[i, j, k + t] += a2 * e1 + b2 * e2 + c2 * e3
+                c += seg
+
+
+@numba.njit(cache=True, parallel=True)
+def _spread_colored(order, starts, colors, pos, sig_m, sig_d, cut, force, gs, h, shape, f, use_f, use_g):
+    """Spread all particles; blocks of one colour run in parallel and never share grid points.
+
+    order: particle indices sorted by block; starts: (nblocks+1,) offsets into order;
+    colors: list of arrays of block ids, one array per colour.
+    """
+    fx, fy, fz = f[0], f[1], f[2]
+    for col in range(len(colors)):
+        blocks = colors[col]
+        for bi in numba.prange(blocks.size):
+            blk = blocks[bi]
+            for q in range(starts[blk], starts[blk + 1]):
+                _spread_one(order[q], pos, sig_m, sig_d, cut, force, gs, h, shape, fx, fy, fz, use_f, use_g)
+
+
+@numba.njit(cache=True)
+def _spread_serial(pos, sig_m, sig_d, cut, force, gs, h, shape, f, use_f, use_g):
+    """Spread all particles one after the other."""
+    fx, fy, fz = f[0], f[1], f[2]
+    for p in range(pos.shape[0]):
+        _spread_one(p, pos, sig_m, sig_d, cut, force, gs, h, shape, fx, fy, fz, use_f, use_g)
+
+
+@numba.njit(cache=True, parallel=True, fastmath=True)
+def _filter(pos, sig_m, sig_d, cut, h, shape, u, want_strain, vel, amom):
+    """Filtered moments of the grid velocity u (3,nx,ny,nz), the adjoint of the spreading.
+
+    vel (N,3) gets V = sum_q w u Delta; amom (N,3,3) gets A_ij = sum_q w u_i (x_j - Y_j) Delta',
+    so that D_ij = int du_i/dx_j Delta' = A_ij / sigma'^2 (forcing.filter_points, by parts).
+    Along a z-row the sums over the z profiles ezm, ezd, ezd*dz are formed first, then weighted by
+    the row's in-plane factors.  Without want_strain, A_22 (needed by E only) is not accumulated.
+    """
+    nz = shape[2]
+    hx, hy, hz = h
+    wq = hx * hy * hz
+    ux, uy, uz = u[0], u[1], u[2]
+    for p in numba.prange(pos.shape[0]):
+        dx, dy, dz, exm, eym, ezm, exd, eyd, ezd, ezdd, ix, iy, iz, loz = _stencil(p, pos, sig_m, sig_d, cut, h, shape)
+        sm, sd = sig_m[p], sig_d[p]
+        cm = wq * (2.0 * math.pi * sm * sm) ** -1.5
+        cd = wq * (2.0 * math.pi * sd * sd) ** -1.5
+        rc2 = cut[p] * cut[p]
+        mz = dz.size
+        v0 = v1 = v2 = 0.0
+        a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
+        for a in range(dx.size):
+            for b in range(dy.size):
+                r2 = dx[a] * dx[a] + dy[b] * dy[b]
+                if r2 > rc2:
+                    continue
+                k0, k1 = _row_range(pos[p, 2], r2, rc2, hz, loz, mz)
+                i, j = ix[a], iy[b]
+                sm0 = sm1 = sm2 = sd0 = sd1 = sd2 = sz0 = sz1 = sz2 = 0.0
+                c = k0
+                while c < k1:
+                    k = iz[c]
+                    seg = min(k1 - c, nz - k)
+                    for t in range(seg):
+                        q0, q1, q2 = ux[i, j, k + t], uy[i, j, k + t], uz[i, j, k + t]
+                        e1, e2, e3 = ezm[c + t], ezd[c + t], ezdd[c + t]
+                        sm0 += q0 * e1
+                        sm1 += q1 * e1
+                        sm2 += q2 * e1
+                        sd0 += q0 * e2
+                        sd1 += q1 * e2
+                        sd2 += q2 * e2
+                        sz0 += q0 * e3
+                        sz1 += q1 * e3
+                        if want_strain:
+                            sz2 += q2 * e3
+                    c += seg
+                gm = cm * exm[a] * eym[b]
+                gd = cd * exd[a] * eyd[b]
+                gx, gy = gd * dx[a], gd * dy[b]
+                v0 += gm * sm0
+                v1 += gm * sm1
+                v2 += gm * sm2
+                a00 += gx * sd0
+                a01 += gy * sd0
+                a02 += gd * sz0
+                a10 += gx * sd1
+                a11 += gy * sd1
+                a12 += gd * sz1
+                a20 += gx * sd2
+                a21 += gy * sd2
+                a22 += gd * sz2
+        vel[p, 0], vel[p, 1], vel[p, 2] = v0, v1, v2
+        amom[p, 0, 0], amom[p, 0, 1], amom[p, 0, 2] = a00, a01, a02
+        amom[p, 1, 0], amom[p, 1, 1], amom[p, 1, 2] = a10, a11, a12
+        amom[p, 2, 0], amom[p, 2, 1], amom[p, 2, 2] = a20, a21, a22
+
+
+# ----------------------------------------------------------------------------------------------
+# Fourier-space Stokes solve
+# ----------------------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True, parallel=True)
+def _project(fh, kx, ky, kz, inv_mu, keep_x, keep_y, keep_z):
+    """In place: f_hat (3,nx,ny,nzh) -> u_hat = (I - k k/k^2) f_hat / (mu k^2).
+
+    The k = 0 mode and the Nyquist planes (keep_* False) are set to zero; without the Nyquist
+    planes every retained mode has its partner -k, which keeps the operator real symmetric.
+    """
+    nx, ny, nzh = fh.shape[1], fh.shape[2], fh.shape[3]
+    for i in numba.prange(nx):
+        for j in range(ny):
+            for k in range(nzh):
+                k2 = kx[i] * kx[i] + ky[j] * ky[j] + kz[k] * kz[k]
+                if k2 == 0.0 or not (keep_x[i] and keep_y[j] and keep_z[k]):
+                    fh[0, i, j, k] = 0.0
+                    fh[1, i, j, k] = 0.0
+                    fh[2, i, j, k] = 0.0
+                    continue
+                a = fh[0, i, j, k]
+                b = fh[1, i, j, k]
+                c = fh[2, i, j, k]
+                kf = (kx[i] * a + ky[j] * b + kz[k] * c) / k2
+                s = inv_mu / k2
+                fh[0, i, j, k] = (a - kx[i] * kf) * s
+                fh[1, i, j, k] = (b - ky[j] * kf) * s
+                fh[2, i, j, k] = (c - kz[k] * kf) * s
+
+
+@numba.njit(cache=True, parallel=True)
+def _trig_interpolate(uh, kx, ky, kz, weight_z, points, norm, out):
+    """Trigonometric interpolant of the field with rfft coefficients uh (3,nx,ny,nzh) at points (M,3).
+
+    u(x) = norm * sum_k w_k Re(u_hat(k) e^{i k.x}), w_k = 2 for the half-spectrum modes that stand
+    for a conjugate pair, 1 otherwise (weight_z).  Exact at grid points; between them it is the
+    band-limited field the spectral solve represents.
+    """
+    nx, ny, nzh = uh.shape[1], uh.shape[2], uh.shape[3]
+    for m in numba.prange(points.shape[0]):
+        px = np.exp(1j * kx * points[m, 0])
+        py = np.exp(1j * ky * points[m, 1])
+        pz = np.exp(1j * kz * points[m, 2]) * weight_z
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        for i in range(nx):
+            for j in range(ny):
+                pxy = px[i] * py[j]
+                for k in range(nzh):
+                    e = pxy * pz[k]
+                    s0 += (uh[0, i, j, k] * e).real
+                    s1 += (uh[1, i, j, k] * e).real
+                    s2 += (uh[2, i, j, k] * e).real
+        out[m, 0] = norm * s0
+        out[m, 1] = norm * s1
+        out[m, 2] = norm * s2
+
+
+# ----------------------------------------------------------------------------------------------
+# The backend
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass
+class SolveTimings:
+    """Wall-clock seconds of the phases of the last solve."""
+
+    spread: float = 0.0
+    forward_fft: float = 0.0
+    project: float = 0.0
+    inverse_fft: float = 0.0
+    filter: float = 0.0
+
+    @property
+    def total(self) -> float:
+        return self.spread + self.forward_fft + self.project + self.inverse_fft + self.filter
+
+
+@dataclass
+class _Blocks:
+    """Particles sorted into (x, y) blocks for race-free parallel spreading."""
+
+    order: np.ndarray
+    starts: np.ndarray
+    colors: numba.typed.List
+
+
+class SpectralBackend:
+    """Triply periodic FFT Stokes solver implementing :class:`fcmfem.mobility.StokesBackend`.
+
+    Args:
+        size: (3,) box lengths Lx, Ly, Lz; the box is [0,Lx) x [0,Ly) x [0,Lz).
+        viscosity: dynamic viscosity mu.
+        grid: (nx, ny, nz) grid points.
+        truncation: envelope cutoff in monopole sigmas (``forcing.DEFAULT_TRUNCATION``).
+        workers: threads for the FFTs and the numba kernels (None: numba's default count).
+
+    The grid, wavenumbers and buffers are built once; each :meth:`solve` spreads, transforms,
+    projects, transforms back and filters.
+    """
+
+    def __init__(
+        self,
+        size,
+        viscosity: float,
+        grid: tuple[int, int, int],
+        truncation: float = forcing.DEFAULT_TRUNCATION,
+        workers: int | None = None,
+    ) -> None:
+        self.size = np.asarray(size, dtype=float).reshape(3)
+        self.viscosity = float(viscosity)
+        self.grid = tuple(int(n) for n in grid)
+        if len(self.grid) != 3 or min(self.grid) < 2:
+            raise ValueError(f"grid must be three integers >= 2, got {grid!r}")
+        if np.any(self.size <= 0.0) or self.viscosity <= 0.0:
+            raise ValueError("size and viscosity must be positive")
+        self.truncation = float(truncation)
+        self.workers = int(workers) if workers is not None else numba.config.NUMBA_NUM_THREADS
+        self.spacing = self.size / np.asarray(self.grid)
+        nx, ny, nz = self.grid
+        self._kx = 2.0 * np.pi * np.fft.fftfreq(nx, d=self.spacing[0])
+        self._ky = 2.0 * np.pi * np.fft.fftfreq(ny, d=self.spacing[1])
+        self._kz = 2.0 * np.pi * np.fft.rfftfreq(nz, d=self.spacing[2])
+        self._keep = tuple(_non_nyquist(n, full) for n, full in zip(self.grid, (True, True, False)))
+        self._force_grid = np.zeros((3, nx, ny, nz))
+        self._u_hat: np.ndarray | None = None
+        self._u: np.ndarray | None = None
+        self.solves = 0
+        self.timings = SolveTimings()
+
+    # -- protocol ----------------------------------------------------------------------------
+
+    def solve(
+        self,
+        positions: np.ndarray,
+        radii: np.ndarray,
+        force: np.ndarray | None,
+        dipole: np.ndarray | None,
+        want_strain: bool = True,
+    ) -> Moments:
+        """Disturbance moments V (N,3), Omega (N,3), E (N,3,3) of the flow forced by F (N,3), G (N,3,3)."""
+        pos = self._wrap(positions)
+        n = pos.shape[0]
+        env = Envelopes.from_radii(np.broadcast_to(np.asarray(radii, dtype=float), (n,)), self.truncation)
+        use_f, use_g = force is not None, dipole is not None
+        f_arr = np.zeros((n, 3)) if force is None else np.ascontiguousarray(force, dtype=float).reshape(n, 3)
+        gs = np.zeros((n, 3, 3))
+        if use_g:
+            gs = -np.asarray(dipole, dtype=float).reshape(n, 3, 3) / env.sigma_dipole[:, None, None] ** 2
+        numba.set_num_threads(min(self.workers, numba.config.NUMBA_NUM_THREADS))
+
+        t0 = time.perf_counter()
+        self.spread_to_grid(pos, env, f_arr, gs, use_f, use_g)
+        t1 = time.perf_counter()
+        fh = scipy.fft.rfftn(self._force_grid, axes=(1, 2, 3), workers=self.workers)
+        t2 = time.perf_counter()
+        _project(fh, self._kx, self._ky, self._kz, 1.0 / self.viscosity, *self._keep)
+        t3 = time.perf_counter()
+        self._u_hat = fh
+        self._u = scipy.fft.irfftn(fh, s=self.grid, axes=(1, 2, 3), workers=self.workers)
+        t4 = time.perf_counter()
+        moments = self.filter_grid(self._u, pos, env, want_strain)
+        t5 = time.perf_counter()
+
+        self.timings = SolveTimings(t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4)
+        self.solves += 1
+        return moments
+
+    def report(self) -> dict:
+        """Solver description for results.json."""
+        t = self.timings
+        return {
+            "backend": "spectral",
+            "grid": list(self.grid),
+            "points": int(np.prod(self.grid)),
+            "size": self.size.tolist(),
+            "truncation_sigmas": self.truncation,
+            "solves": self.solves,
+            "last_timings_s": {
+                "spread": t.spread,
+                "forward_fft": t.forward_fft,
+                "project": t.project,
+                "inverse_fft": t.inverse_fft,
+                "filter": t.filter,
+                "total": t.total,
+            },
+        }
+
+    def warnings(self, positions: np.ndarray, radii: np.ndarray) -> list[str]:
+        """Resolution and box-size warnings for particles of these radii (positions unused: uniform grid)."""
+        radii = np.atleast_1d(np.asarray(radii, dtype=float))
+        out: list[str] = []
+        if radii.size == 0:
+            return out
+        h = float(self.spacing.max())
+        a_min = float(radii.min())
+        for name, sig in (("sigma", float(forcing.monopole_sigma(a_min))), ("sigma'", float(forcing.dipole_sigma(a_min)))):
+            ratio = sig / h
+            if ratio < MIN_POINTS_PER_SIGMA:
+                need = np.ceil(self.size * THESIS_POINTS_PER_SIGMA / sig).astype(int)
+                out.append(
+                    f"grid under-resolves the envelope {name} = {sig:.4g} of radius {a_min:.4g}: "
+                    f"{name}/dx = {ratio:.2f} < {MIN_POINTS_PER_SIGMA}; relative errors ~ "
+                    f"exp(-pi^2 ({name}/dx)^2) = {np.exp(-(np.pi * ratio) ** 2):.1e}. Need at least "
+                    f"{MIN_POINTS_PER_SIGMA} point per {name} ({THESIS_POINTS_PER_SIGMA} as in the thesis: "
+                    f"grid >= {need.tolist()})"
+                )
+        cut = self.truncation * float(forcing.monopole_sigma(radii.max()))
+        if cut > 0.5 * float(self.size.min()):
+            out.append(
+                f"envelope cutoff {cut:.4g} ({self.truncation} sigma of radius {radii.max():.4g}) exceeds half the "
+                f"smallest box length {0.5 * self.size.min():.4g}: the envelope is cut at the minimum image"
+            )
+        return out
+
+    # -- fields ------------------------------------------------------------------------------
+
+    def velocity_field(self) -> np.ndarray:
+        """Disturbance velocity of the last solve on the grid, shape (3, nx, ny, nz)."""
+        if self._u is None:
+            raise RuntimeError("no solve yet")
+        return self._u
+
+    def grid_points(self) -> np.ndarray:
+        """Coordinates of the grid points, shape (nx, ny, nz, 3): x_q = (i dx, j dy, k dz)."""
+        axes = [np.arange(n) * h for n, h in zip(self.grid, self.spacing)]
+        return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
+
+    def sample_velocity(self, points: np.ndarray) -> np.ndarray:
+        """Disturbance velocity of the last solve at points (M,3), by trigonometric interpolation.
+
+        Exact (to round-off) at grid points; elsewhere it is the band-limited field of the solve,
+        whose error is that of the solve itself (spectrally small when sigma is resolved).
+        Cost O(M nx ny nz / 2).
+        """
+        if self._u_hat is None:
+            raise RuntimeError("no solve yet")
+        pts = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 3))
+        nz = self.grid[2]
+        weight_z = np.full(self._kz.size, 2.0)
+        weight_z[0] = 1.0
+        if nz % 2 == 0:
+            weight_z[-1] = 1.0
+        out = np.empty_like(pts)
+        _trig_interpolate(self._u_hat, self._kx, self._ky, self._kz, weight_z.astype(complex), pts, 1.0 / np.prod(self.grid), out)
+        return out
+
+    # -- building blocks (public for tests and benchmarks) -------------------------------------
+
+    def spread_to_grid(self, pos, env: Envelopes, force, gs, use_f: bool = True, use_g: bool = True) -> np.ndarray:
+        """Force density of eq 2-9 on the grid, (3,nx,ny,nz), in the reused buffer.
+
+        pos (N,3) wrapped into the box, force (N,3), gs (N,3,3) = -G / sigma'^2.
+        """
+        f = self._force_grid
+        f.fill(0.0)
+        if not (use_f or use_g) or pos.shape[0] == 0:
+            return f
+        h = tuple(float(x) for x in self.spacing)
+        blocks = self._blocks(pos, float(env.cutoff.max()))
+        args = (pos, env.sigma, env.sigma_dipole, env.cutoff, force, gs, h, self.grid, f, use_f, use_g)
+        if blocks is None:
+            _spread_serial(*args)
+        else:
+            _spread_colored(blocks.order, blocks.starts, blocks.colors, *args)
+        return f
+
+    def filter_grid(self, u: np.ndarray, pos: np.ndarray, env: Envelopes, want_strain: bool = True) -> Moments:
+        """Moments V, Omega, E of a grid velocity u (3,nx,ny,nz) at particles pos (N,3) (wrapped)."""
+        n = pos.shape[0]
+        vel = np.zeros((n, 3))
+        amom = np.zeros((n, 3, 3))
+        h = tuple(float(x) for x in self.spacing)
+        _filter(pos, env.sigma, env.sigma_dipole, env.cutoff, h, self.grid, u, want_strain, vel, amom)
+        d_moment = amom / env.sigma_dipole[:, None, None] ** 2
+        omega, strain = velocity_gradient_moments_to(d_moment)
+        return Moments(vel, omega, strain if want_strain else None)
+
+    # -- helpers -----------------------------------------------------------------------------
+
+    def _wrap(self, positions: np.ndarray) -> np.ndarray:
+        pos = np.asarray(positions, dtype=float).reshape(-1, 3)
+        return np.ascontiguousarray(np.mod(pos, self.size))
+
+    def _blocks(self, pos: np.ndarray, cutoff: float) -> _Blocks | None:
+        """Colour (x, y) blocks at least 2 stencils wide; None when parallel spreading cannot help."""
+        if numba.get_num_threads() < 2:
+            return None
+        nb = []
+        for axis in range(2):
+            width = 2 * (math.ceil(cutoff / self.spacing[axis]) + 1) + 1
+            count = self.grid[axis] // width
+            nb.append(count - count % 2)
+        if min(nb) < 2:
+            return None
+        bx = np.minimum((pos[:, 0] / self.size[0] * nb[0]).astype(np.int64), nb[0] - 1)
+        by = np.minimum((pos[:, 1] / self.size[1] * nb[1]).astype(np.int64), nb[1] - 1)
+        block = bx * nb[1] + by
+        order = np.argsort(block, kind="stable")
+        starts = np.searchsorted(block[order], np.arange(nb[0] * nb[1] + 1))
+        ids = np.arange(nb[0] * nb[1])
+        colour = (ids // nb[1]) % 2 * 2 + (ids % nb[1]) % 2
+        colors = numba.typed.List([ids[colour == c].astype(np.int64) for c in range(4)])
+        return _Blocks(order.astype(np.int64), starts.astype(np.int64), colors)
+
+
+def _non_nyquist(n: int, full: bool) -> np.ndarray:
+    """Mask of the retained modes along one axis: all but the Nyquist index n/2 (even n)."""
+    m = n if full else n // 2 + 1
+    keep = np.ones(m, dtype=np.bool_)
+    if n % 2 == 0:
+        keep[n // 2] = False
+    return keep

@@ -1,0 +1,309 @@
+"""Closed-form predictions the simulations are compared with.
+
+Suspension viscosity (thesis chapter 2): Einstein, Batchelor-Green, Krieger-Dougherty, and the
+Batchelor-Green far-field pair mobility functions A, B, C (eq 2-29).
+
+Kinetic theory of sheared inertial suspensions (thesis chapter 3, Sangani et al. 1996,
+Tsao & Koch 1995): the radial distribution at contact g0 (eqs 3-47, 3-48), the ignited-state
+cubic (eq 3-35) and its inelastic quartic (eq 3-37) with the anisotropy coefficients (eq 3-38),
+the quenched state (eq 3-52), the transition equation (eq 3-54), collision times (eqs 3-43,
+3-56), and the stresses of section 6 (eqs 3-57, 3-59 to 3-61).
+
+Units.  Chapter 3 makes time dimensionless with the shear rate gamma and length with the radius
+a, so the kinetic-theory functions take the Stokes number St = gamma tau_p and return the
+granular temperature as T / (gamma a)^2; multiply by (gamma a)^2 for the scene's units.
+
+Thesis misprints corrected here: Carnahan-Starling is g0 = (1 - phi/2)/(1 - phi)^3 (eq 3-47
+prints a plus sign).  In eq 3-37 the symbols ``chi`` and ``St-bar`` are read as g0 and St: with
+that reading the quartic at e = 1 is exactly (9/St) times the cubic 3-35, which the tests check.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+# ----------------------------------------------------------------------------------------
+# Radial distribution at contact
+# ----------------------------------------------------------------------------------------
+
+
+def g0_carnahan_starling(phi: float | np.ndarray) -> float | np.ndarray:
+    """Carnahan & Starling (1969) pair distribution at contact, g0 = (1 - phi/2)/(1 - phi)^3.
+
+    Thesis eq 3-47 with its sign corrected (the thesis prints 1 + phi/2).  g0 -> 1 + 5 phi/2
+    as phi -> 0, the exact second virial coefficient of hard spheres.
+    """
+    phi = np.asarray(phi, dtype=float)
+    return _scalar((1.0 - 0.5 * phi) / (1.0 - phi) ** 3)
+
+
+def g0_lun_savage(phi: float | np.ndarray, phi_m: float = 0.64) -> float | np.ndarray:
+    """Lun & Savage (1986) g0 = (1 - phi/phi_m)^(-2.5 phi_m), diverging at close packing (eq 3-48)."""
+    phi = np.asarray(phi, dtype=float)
+    return _scalar((1.0 - phi / phi_m) ** (-2.5 * phi_m))
+
+
+def _scalar(x: np.ndarray) -> float | np.ndarray:
+    return float(x) if np.ndim(x) == 0 else x
+
+
+# ----------------------------------------------------------------------------------------
+# Viscosity closed forms (chapter 2)
+# ----------------------------------------------------------------------------------------
+
+
+def einstein_viscosity(phi: float | np.ndarray) -> float | np.ndarray:
+    """Einstein's relative viscosity mu_eff/mu = 1 + 5/2 phi (dilute rigid spheres)."""
+    return _scalar(1.0 + 2.5 * np.asarray(phi, dtype=float))
+
+
+def batchelor_green_viscosity(phi: float | np.ndarray, K: float = 6.2) -> float | np.ndarray:
+    """Batchelor & Green relative viscosity 1 + 5/2 phi + K phi^2 (K = 6.2 for pure straining)."""
+    phi = np.asarray(phi, dtype=float)
+    return _scalar(1.0 + 2.5 * phi + K * phi**2)
+
+
+def krieger_dougherty(phi: float | np.ndarray, phi_m: float = 0.7, intrinsic: float = 2.5) -> float | np.ndarray:
+    """Krieger-Dougherty relative viscosity (1 - phi/phi_m)^(-[mu] phi_m), [mu] = intrinsic viscosity.
+
+    Reduces to Einstein's 1 + [mu] phi at first order in phi; diverges at phi_m.
+    """
+    phi = np.asarray(phi, dtype=float)
+    return _scalar((1.0 - phi / phi_m) ** (-intrinsic * phi_m))
+
+
+def batchelor_green_ABC(r_over_a, size_ratio: float = 1.0):
+    """Far-field Batchelor-Green functions A, B, C of two spheres in a linear flow (eq 2-29).
+
+    r_over_a: centre distance r / a1 (scalar or array); size_ratio = a2 / a1.
+    A and B give the radial and tangential parts of the relative velocity (eq 2-25), C the
+    rotation (eq 2-26).  Truncated at O(r^-6) as in the thesis; for equal spheres
+    A = 5/r^3 - 8/r^5 + 25/r^6, B = 16/(3 r^5), C = 25/(2 r^3) - 25/(4 r^6).
+    Returns (A, B, C) with the shape of r_over_a.
+    """
+    r = np.asarray(r_over_a, dtype=float)
+    a1, a2 = 1.0, float(size_ratio)
+    A = (2.5 * (a1**3 + a2**3) / r**3
+         - 0.5 * (3.0 * (a1**5 + a2**5) + 5.0 * a1**2 * a2**2 * (a1 + a2)) / r**5
+         + 25.0 * a1**3 * a2**3 / r**6)
+    B = (a1**5 + a2**5) / r**5 + (5.0 / 3.0) * a1**2 * a2**2 * (a1 + a2) / r**5
+    C = 12.5 * a2**3 / r**3 - 6.25 * a1**3 * a2**3 / r**6
+    return _scalar(A), _scalar(B), _scalar(C)
+
+
+# ----------------------------------------------------------------------------------------
+# Ignited state (kinetic theory, Grad's moment method)
+# ----------------------------------------------------------------------------------------
+
+
+def _positive_real_roots(coeffs: np.ndarray) -> np.ndarray:
+    """Real positive roots of a polynomial (highest degree first), sorted ascending."""
+    coeffs = np.trim_zeros(np.asarray(coeffs, dtype=float), "f")
+    roots = np.roots(coeffs)
+    scale = np.maximum(np.abs(roots), 1e-300)
+    real = roots[np.abs(roots.imag) <= 1e-9 * scale].real
+    return np.sort(real[real > 0.0])
+
+
+def ignited_cubic_coefficients(St: float, phi: float, g0: float | None = None) -> np.ndarray:
+    """Coefficients (c3, c2, c1, c0) of the elastic ignited-state cubic in omega (eq 3-35).
+
+    omega = 24/(5 sqrt(pi)) phi g0 sqrt(T)/(gamma a) (eq 3-36); e = 1.
+    """
+    g = g0_carnahan_starling(phi) if g0 is None else g0
+    pg2 = phi**2 * g**2
+    return np.array([
+        1.0,
+        2.0 / St - St / 6.0 * (1.0 + 1.6 * phi * g) ** 2 - 128.0 / (25.0 * math.pi) * St * pg2,
+        1.0 / St**2 - 256.0 / (25.0 * math.pi) * pg2,
+        -128.0 / (25.0 * math.pi) / St * pg2,
+    ])
+
+
+def omega_to_temperature(omega, phi: float, g0: float, eta: float = 1.0):
+    """T/(gamma a)^2 from omega_eta = 24/(5 sqrt(pi)) phi g0 eta (2 - eta) sqrt(T)/(gamma a) (eqs 3-36, 3-37)."""
+    sqrt_t = np.asarray(omega) * 5.0 * math.sqrt(math.pi) / (24.0 * phi * g0 * eta * (2.0 - eta))
+    return _scalar(sqrt_t**2)
+
+
+def ignited_roots(St: float, phi: float, g0: float | None = None) -> np.ndarray:
+    """All real positive roots of eq 3-35 as T/(gamma a)^2, ascending (one or three)."""
+    g = g0_carnahan_starling(phi) if g0 is None else g0
+    omegas = _positive_real_roots(ignited_cubic_coefficients(St, phi, g))
+    return np.asarray(omega_to_temperature(omegas, phi, g))
+
+
+def ignited_temperature(St: float, phi: float, g0: float | None = None) -> float:
+    """Granular temperature T/(gamma a)^2 of the ignited state: the largest positive root of eq 3-35."""
+    return float(ignited_roots(St, phi, g0)[-1])
+
+
+def inelastic_quartic_coefficients(St: float, phi: float, e: float, g0: float | None = None) -> np.ndarray:
+    """Coefficients (d4, d3, d2, d1, d0) of the inelastic ignited-state quartic in omega_eta (eq 3-37).
+
+    eta = (1 + e)/2, alpha = 384/(25 pi) g0^2 eta^2 (2 - eta).  At e = 1, d4 = 0 and the
+    remaining cubic is 9/St times eq 3-35.
+    """
+    g = g0_carnahan_starling(phi) if g0 is None else g0
+    eta = 0.5 * (1.0 + e)
+    alpha = 384.0 / (25.0 * math.pi) * g**2 * eta**2 * (2.0 - eta)
+    pg = phi * g
+    inv = 1.0 / St
+    d4 = 15.0 * (1.0 - eta)
+    d3 = (48.0 - 39.0 * eta) * inv
+    d2 = (3.0 * ((17.0 - 11.0 * eta) * inv**2 - phi**2 * alpha)
+          - 0.5 * (1.0 + 1.6 * pg) * (2.0 * eta + 1.0 - 1.6 * pg * (9.0 * eta**3 - 24.0 * eta**2 + 7.0 * eta + 5.0)))
+    d1 = 3.0 * (2.0 - eta) * inv * (3.0 * inv**2 - 2.0 * alpha * phi**2
+                                    + 0.8 * pg * (1.0 + 1.6 * pg) * (1.0 - eta) * (3.0 * eta + 1.0))
+    d0 = -3.0 * alpha * phi**2 * inv**2 * (2.0 - eta)
+    return np.array([d4, d3, d2, d1, d0])
+
+
+def inelastic_temperature(St: float, phi: float, e: float, g0: float | None = None) -> float:
+    """Ignited granular temperature T/(gamma a)^2 for restitution e: largest positive root of eq 3-37."""
+    g = g0_carnahan_starling(phi) if g0 is None else g0
+    eta = 0.5 * (1.0 + e)
+    omegas = _positive_real_roots(inelastic_quartic_coefficients(St, phi, e, g))
+    return float(omega_to_temperature(omegas[-1], phi, g, eta))
+
+
+def anisotropy(St: float, phi: float, T: float, e: float = 1.0, g0: float | None = None) -> np.ndarray:
+    """Anisotropy a_ij = (T_ij - T delta_ij)/T of the ignited state (eq 3-38), shape (3,3).
+
+    T is the granular temperature T/(gamma a)^2 (e.g. from ``inelastic_temperature``);
+    a22 = a33 = -a11/2 and a12 from eq 3-38, with omega_eta from T.
+    """
+    g = g0_carnahan_starling(phi) if g0 is None else g0
+    eta = 0.5 * (1.0 + e)
+    w = 24.0 / (5.0 * math.sqrt(math.pi)) * phi * g * eta * (2.0 - eta) * math.sqrt(T)
+    inv = 1.0 / St
+    a22 = -(5.0 * (1.0 - eta) * w + 3.0 * (2.0 - eta) * inv) / (3.0 * (2.0 - eta) * (w + inv))
+    pge = phi * g * eta
+    a12 = (-(1.0 + 1.6 * pge) * a22 - (1.0 + 4.0 * pge) + 2.4 * pge * (3.0 - 2.0 * eta)) / (2.0 * (w + inv))
+    a = np.diag([-2.0 * a22, a22, a22])
+    a[0, 1] = a[1, 0] = a12
+    return a
+
+
+def ignited_kinetic_stress(St: float, phi: float, e: float = 1.0, g0: float | None = None) -> np.ndarray:
+    """T_ij/(gamma a)^2 of the ignited state, T (delta_ij + a_ij) (eqs 3-37, 3-38), shape (3,3)."""
+    T = inelastic_temperature(St, phi, e, g0) if e < 1.0 else ignited_temperature(St, phi, g0)
+    return T * (np.eye(3) + anisotropy(St, phi, T, e, g0))
+
+
+def sangani_high_stokes_temperature(St: float, phi: float, g0: float | None = None) -> float:
+    """Large-St elastic estimate of T/(gamma a)^2 (eq 3-7)."""
+    g = g0_carnahan_starling(phi) if g0 is None else g0
+    pg = phi * g
+    root = 16.0 / (15.0 * math.sqrt(math.pi)) * St * pg * (1.0 + math.pi / 12.0 * (1.0 + 5.0 / (8.0 * pg)) ** 2)
+    return root**2
+
+
+# ----------------------------------------------------------------------------------------
+# Quenched state and transition (Tsao & Koch 1995)
+# ----------------------------------------------------------------------------------------
+
+
+def quenched_kinetic_stress(St: float, phi: float) -> np.ndarray:
+    """T_ij/(gamma a)^2 of the quenched state (eq 3-52), shape (3,3).
+
+    T11 = 64/(315 pi) St^3 phi [1 + 9 pi/(16 St) + 2/St^2], T22 = 4 T33 = 128/(315 pi) St phi,
+    T12 = -64/(315 pi) St^2 phi [1 + 9 pi/(16 St)].
+    """
+    c = 64.0 / (315.0 * math.pi) * phi
+    t11 = c * St**3 * (1.0 + 9.0 * math.pi / (16.0 * St) + 2.0 / St**2)
+    t22 = 2.0 * c * St
+    t12 = -c * St**2 * (1.0 + 9.0 * math.pi / (16.0 * St))
+    return np.array([[t11, t12, 0.0], [t12, t22, 0.0], [0.0, 0.0, 0.25 * t22]])
+
+
+def quenched_temperature(St: float, phi: float) -> float:
+    """Quenched granular temperature T/(gamma a)^2 = 64/(945 pi) St^3 phi [1 + 9 pi/(16 St) + 9/(2 St^2)] (eq 3-52)."""
+    return 64.0 / (945.0 * math.pi) * St**3 * phi * (1.0 + 9.0 * math.pi / (16.0 * St) + 4.5 / St**2)
+
+
+def transition_coefficients(St: float, phi: float) -> np.ndarray:
+    """Coefficients (d0, d1, d2, d3, d4) of the transition equation in s = sqrt(T)/(gamma a) (eq 3-54).
+
+    d0 s^4 + d1 s^3 + d2 s^2 + d3 s + d4 = 0 with the constant eta = 24/(5 sqrt(pi)).
+    """
+    eta = 24.0 / (5.0 * math.sqrt(math.pi))
+    c = 576.0 / (315.0 * math.pi)
+    d0 = -6.0 * eta**2 * St**2 * phi**2
+    d1 = eta * (St**3 * phi - 12.0 * St * phi)
+    d2 = c * eta**2 * St**3 * phi**3 - 6.0
+    d3 = 2.0 * eta * (c * St**2 * phi**2 + 4.0 / 35.0 * St**3 * phi**2)
+    d4 = 128.0 / (315.0 * math.pi) * St**3 * phi + 8.0 / 35.0 * St**2 * phi + c * St * phi
+    return np.array([d0, d1, d2, d3, d4])
+
+
+def transition_roots(St: float, phi: float) -> np.ndarray:
+    """Real positive roots of eq 3-54 as T/(gamma a)^2, ascending."""
+    return _positive_real_roots(transition_coefficients(St, phi)) ** 2
+
+
+# ----------------------------------------------------------------------------------------
+# Time scales
+# ----------------------------------------------------------------------------------------
+
+
+def collision_time(T: float, phi: float, radius: float, g0: float | None = None) -> float:
+    """Mean time between collisions of one particle, tau_c = a sqrt(pi)/(12 phi g0 sqrt(T)) (eq 3-43).
+
+    T in the same units as (radius / time)^2; the collision frequency per particle is 1/tau_c.
+    """
+    g = g0_carnahan_starling(phi) if g0 is None else g0
+    return radius * math.sqrt(math.pi) / (12.0 * phi * g * math.sqrt(T))
+
+
+def shear_collision_frequency(phi: float, shear_rate: float, radius: float) -> float:
+    """Shear-induced collisions per unit volume and time, f_cgamma = (4/3)(2a)^3 gamma n^2 (eq 3-56)."""
+    n = phi / (4.0 / 3.0 * math.pi * radius**3)
+    return 4.0 / 3.0 * (2.0 * radius) ** 3 * abs(shear_rate) * n**2
+
+
+def shear_collision_time(phi: float, shear_rate: float) -> float:
+    """Shear-induced collision time tau_cgamma = n/(2 f_cgamma) = pi/(16 phi gamma) (eq 3-56)."""
+    return math.pi / (16.0 * phi * abs(shear_rate))
+
+
+# ----------------------------------------------------------------------------------------
+# Stresses (section 6) and diffusion
+# ----------------------------------------------------------------------------------------
+
+
+def collisional_stress(Tij: np.ndarray, phi: float, radius: float, shear_rate: float,
+                       e: float = 1.0, g0: float | None = None) -> np.ndarray:
+    """Collisional stress theta_ij / rho_p (eq 3-57) in simple shear u = gamma y e_x, shape (3,3).
+
+    theta_ij = (1+e) rho_p phi^2 g0 {2T delta_ij + 4/5 (T_ij - T delta_ij) - 8/5 d_p sqrt(T/pi) e_ij}
+    with e_12 = gamma/2, e_kk = 0, d_p = 2a.  Tij (3,3) in the scene's velocity units squared.
+    """
+    g = g0_carnahan_starling(phi) if g0 is None else g0
+    Tij = np.asarray(Tij, dtype=float)
+    T = np.trace(Tij) / 3.0
+    strain = np.zeros((3, 3))
+    strain[0, 1] = strain[1, 0] = 0.5 * shear_rate
+    return (1.0 + e) * phi**2 * g * (2.0 * T * np.eye(3) + 0.8 * (Tij - T * np.eye(3))
+                                     - 1.6 * 2.0 * radius * math.sqrt(T / math.pi) * strain)
+
+
+def anisotropy_lambda(tau_ratio: float, e: float = 1.0) -> float:
+    """Ignited anisotropy coefficient lambda(tau_p/tau_c) of T11 = T(1+2 lambda), T22 = T33 = T(1-lambda) (eqs 3-59, 3-60)."""
+    xi = (1.0 + e) * (1.0 - e) / 6.0
+    sigma = (1.0 + e) * (3.0 - e) / 5.0
+    return (1.0 + xi * tau_ratio) / (1.0 + 0.5 * sigma * tau_ratio)
+
+
+def collisional_normal_stress(T: float, phi: float, lam: float, e: float = 1.0, g0: float | None = None) -> np.ndarray:
+    """theta_11/(rho_p phi), theta_22/(rho_p phi) = theta_33/(rho_p phi) of the ignited state (eq 3-61), shape (3,)."""
+    g = g0_carnahan_starling(phi) if g0 is None else g0
+    c = (1.0 + e) * phi * g * T
+    return np.array([c * (2.0 + 1.6 * lam), c * (2.0 - 0.8 * lam), c * (2.0 - 0.8 * lam)])
+
+
+def isotropic_self_diffusivity(T: float, tau_p: float, tau_c: float, e: float = 1.0) -> float:
+    """Lavieville et al. D_iso = [1/tau_p + (1+e)/(3 tau_c)]^-1 T (eq 3-71)."""
+    return T / (1.0 / tau_p + (1.0 + e) / (3.0 * tau_c))

@@ -1,0 +1,154 @@
+"""Pictures: pyvista renderings of the flow (off screen, PNG) and matplotlib charts.
+
+Both backends expose ``sample_velocity(points)`` for the disturbance of their last solve, so
+one rendering path serves FE and spectral solutions: the total velocity (background shear plus
+disturbance) is sampled on a plane through the box and drawn with the particles cut by it.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+
+def _pyvista():
+    # an off-screen OpenGL window needs no X server; choose it before VTK makes one
+    os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkOSOpenGLRenderWindow")
+    import pyvista as pv
+
+    pv.OFF_SCREEN = True
+    return pv
+
+
+def sample_plane(backend, domain, normal: int = 2, at: float | None = None, resolution: int = 64):
+    """Total velocity on the plane x_normal = at: returns (points (M,3), u (M,3), shape (n1,n2))."""
+    size = np.asarray(domain.size, dtype=float)
+    axes = [a for a in range(3) if a != normal]
+    at = 0.5 * size[normal] if at is None else at
+    n1 = resolution
+    n2 = max(2, int(round(resolution * size[axes[1]] / size[axes[0]])))
+    s1 = (np.arange(n1) + 0.5) * size[axes[0]] / n1
+    s2 = (np.arange(n2) + 0.5) * size[axes[1]] / n2
+    g1, g2 = np.meshgrid(s1, s2, indexing="ij")
+    pts = np.zeros((g1.size, 3))
+    pts[:, axes[0]] = g1.ravel()
+    pts[:, axes[1]] = g2.ravel()
+    pts[:, normal] = at
+    u = np.asarray(backend.sample_velocity(pts)) + domain.background_velocity(pts)
+    return pts, u, (n1, n2)
+
+
+def render_flow_slice(
+    backend,
+    domain,
+    positions: np.ndarray,
+    radii: np.ndarray,
+    path: str | os.PathLike,
+    normal: int = 2,
+    at: float | None = None,
+    resolution: int = 64,
+    disturbance: bool = True,
+) -> Path:
+    """PNG of the velocity on a plane with arrows, and the spheres the plane cuts.
+
+    Args:
+        backend: a Stokes backend after a solve (needs ``sample_velocity``).
+        domain: the scene's domain (background flow, size).
+        positions, radii: (N,3), (N,) particles.
+        normal, at: the plane x_normal = at (default mid-box).
+        disturbance: colour by the disturbance |u'| (True) or the total |u|.
+    """
+    pv = _pyvista()
+    pts, u, (n1, n2) = sample_plane(backend, domain, normal, at, resolution)
+    bg = domain.background_velocity(pts)
+    colour = np.linalg.norm(u - bg if disturbance else u, axis=1)
+    cloud = pv.PolyData(pts)
+    cloud["speed"] = colour
+    cloud["u"] = u - bg if disturbance else u
+    at = 0.5 * domain.size[normal] if at is None else at
+
+    plotter = pv.Plotter(off_screen=True, window_size=(900, 800))
+    grid = cloud.delaunay_2d()
+    plotter.add_mesh(grid, scalars="speed", cmap="viridis",
+                     scalar_bar_args={"title": "|u'|" if disturbance else "|u|"})
+    stride = max(1, resolution // 16)
+    keep = np.zeros(n1 * n2, dtype=bool)
+    keep.reshape(n1, n2)[::stride, ::stride] = True
+    arrows = pv.PolyData(pts[keep])
+    arrows["u"] = cloud["u"][keep]
+    scale = 0.6 * domain.size.max() / 16 / max(np.abs(arrows["u"]).max(), 1e-30)
+    plotter.add_arrows(arrows.points, arrows["u"], mag=scale, color="white")
+    for x, a in zip(np.asarray(positions), np.asarray(radii)):
+        if abs(x[normal] - at) < a:
+            plotter.add_mesh(pv.Sphere(radius=a, center=x), color="tomato", opacity=0.9)
+    plotter.view_vector([0, 0, 1] if normal == 2 else ([1, 0, 0] if normal == 0 else [0, 1, 0]))
+    plotter.show_bounds(grid=False, location="outer", xtitle="x", ytitle="y", ztitle="z")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    plotter.screenshot(str(path))
+    plotter.close()
+    return path
+
+
+# ----------------------------------------------------------------------------------------
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_time_series(t, series: dict[str, np.ndarray], path, ylabel: str = "", logy: bool = False) -> Path:
+    """Line chart of several series against time t (T,); ``series`` maps label -> (T,)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for label, y in series.items():
+        ax.plot(t, y, label=label)
+    ax.set_xlabel("t")
+    ax.set_ylabel(ylabel)
+    if logy:
+        ax.set_yscale("log")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_trajectories(xy: np.ndarray, path, labels=("x", "y"), every: int = 1) -> Path:
+    """Particle paths: xy (T,N,2) unwrapped coordinates of N particles over T samples."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 5))
+    for n in range(0, xy.shape[1], every):
+        ax.plot(xy[:, n, 0], xy[:, n, 1], lw=0.8)
+    ax.set_xlabel(labels[0])
+    ax.set_ylabel(labels[1])
+    ax.set_aspect("equal", adjustable="datalim")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_accuracy_cost(rows: list[dict], path, cost: str = "time_s", error: str = "error", label: str = "label") -> Path:
+    """Error against cost, one line per ``label``: the chart of accuracy against speed."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    for name in dict.fromkeys(r[label] for r in rows):
+        pts = sorted((r[cost], r[error]) for r in rows if r[label] == name)
+        ax.loglog(*zip(*pts), "o-", label=name)
+    ax.set_xlabel(cost)
+    ax.set_ylabel(error)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)

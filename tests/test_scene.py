@@ -1,0 +1,121 @@
+"""Scene validation and the CLI's handling of bad input (CONTRACT.md: exit 2, one line each)."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from fcmfem.cli import main
+from fcmfem.scene import SceneError, apply_override, load_scene
+
+BASE = """
+name = "t"
+[fluid]
+viscosity = 1.0
+[domain]
+kind = "{kind}"
+size = [10.0, 10.0, 10.0]
+shear_rate = 1.0
+[particles]
+radius = 1.0
+positions = {positions}
+[solver]
+backend = "{backend}"
+cells = {cells}
+"""
+
+
+def scene_text(kind="periodic", positions="[[5.0, 5.0, 5.0]]", backend="fem", cells="[8, 8, 8]", extra=""):
+    return BASE.format(kind=kind, positions=positions, backend=backend, cells=cells) + extra
+
+
+def check(path, *overrides):
+    return main(["check", str(path), *[f"--set={o}" for o in overrides]])
+
+
+def test_valid_scene_defaults(write_scene):
+    scene = load_scene(write_scene(scene_text()))
+    assert scene.viscosity == 1.0 and scene.domain_kind == "periodic"
+    assert scene.solver["degree"] == 2 and scene.model["dipole"] == "stresslet"
+    assert scene.positions.shape == (1, 3) and scene.radius.tolist() == [1.0]
+    assert scene.time["steps"] == 0
+
+
+def test_overrides_are_toml_values(write_scene):
+    scene = load_scene(write_scene(scene_text()), ["solver.cells=[4,5,6]", "time.steps=3", "solver.backend=spectral"])
+    assert scene.solver["cells"] == [4, 5, 6] and scene.time["steps"] == 3
+    assert scene.solver["backend"] == "spectral"
+    table = {}
+    apply_override(table, "model.repulsion.force=0.5")
+    assert table == {"model": {"repulsion": {"force": 0.5}}}
+
+
+BAD = {
+    # name: (scene text, overrides, expected fragment of the single error line)
+    "unknown key": (scene_text(extra="[model]\ndipol = 'none'\n"), [], "did you mean model.dipole"),
+    "wrong shape": (scene_text(positions="[[5.0, 5.0]]"), [], "particles.positions must be a list of [x, y, z] triples"),
+    "wrong type": (scene_text(), ["domain.size=[1, 2]"], "domain.size"),
+    "negative radius": (scene_text(), ["particles.radius=-1.0"], "particles.radius"),
+    "zero viscosity": (scene_text(), ["fluid.viscosity=0"], "fluid.viscosity"),
+    "overlap": (scene_text(positions="[[5.0, 5.0, 5.0], [6.5, 5.0, 5.0]]"), [], "particles 0 and 1 overlap (gap -0.5"),
+    "outside": (scene_text(positions="[[5.0, 5.0, 11.0]]"), [], "lies outside the box"),
+    "wall": (scene_text(kind="couette", positions="[[5.0, 0.5, 5.0]]"), [], "crosses a wall"),
+    "unplaceable fraction": (
+        scene_text(positions="[]").replace("positions = []", "[particles.random]\nvolume_fraction = 0.7"),
+        [], "cannot be placed"),
+    "spectral couette": (scene_text(kind="couette", backend="spectral"), [], "periodic boxes only"),
+    "memory": (scene_text(cells="[400, 400, 400]"), [], "GB"),
+    "dps without tau": (scene_text(extra="[model]\nkind = 'dps'\n"), [], "relaxation_time"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_input_exits_2_with_one_line(case, write_scene, capsys, tmp_path):
+    text, overrides, fragment = BAD[case]
+    path = write_scene(text)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    assert check(path, *overrides) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err  # one problem, one line
+    assert fragment in err[0], err[0]
+    assert "Traceback" not in err[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == before  # check writes nothing
+
+
+def test_several_problems_one_line_each(write_scene, capsys):
+    path = write_scene(scene_text(extra="[model]\ndipol = 'none'\n"))
+    assert check(path, "fluid.viscosity=-2", "solver.linaer=lu") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 3, err
+
+
+def test_run_with_bad_input_writes_nothing(write_scene, tmp_path, capsys):
+    out = tmp_path / "out"
+    path = write_scene(scene_text(positions="[[5.0, 5.0, 5.0], [6.0, 5.0, 5.0]]"))
+    assert main(["run", str(path), "--out", str(out)]) == 2
+    assert not out.exists()
+
+
+def test_missing_file_and_bad_toml(write_scene, capsys):
+    assert main(["check", "/nonexistent/scene.toml"]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert check(write_scene("name = [")) == 2
+    assert "not valid TOML" in capsys.readouterr().err
+
+
+def test_random_placement_is_deterministic(write_scene):
+    text = scene_text(positions="[]").replace("positions = []", "[particles.random]\nvolume_fraction = 0.2\nseed = 4")
+    a = load_scene(write_scene(text)).particle_state()
+    b = load_scene(write_scene(text)).particle_state()
+    assert a.n == round(0.2 * 1000 / (4 / 3 * np.pi)) and np.array_equal(a.positions, b.positions)
+
+
+def test_console_entry_point(write_scene):
+    """The installed module runs as a program with the contract's exit codes."""
+    path = write_scene(scene_text(positions="[[5.0, 5.0, 5.0], [6.0, 5.0, 5.0]]"))
+    proc = subprocess.run([sys.executable, "-m", "fcmfem", "check", str(path)], capture_output=True, text=True)
+    assert proc.returncode == 2 and "overlap" in proc.stderr
+    proc = subprocess.run([sys.executable, "-m", "fcmfem", "demo", "--list"], capture_output=True, text=True)
+    assert proc.returncode == 0
