@@ -91,9 +91,9 @@ def figures(scene, results: dict, out: Path, make_backend) -> None:
 # ## What the physics must show
 #
 # Each sphere is carried at nearly the local wall-driven velocity and spins at nearly
-# $-\dot\gamma/2$: the walls and the neighbours perturb both by less than a quarter of the
-# local shear velocity scale $\dot\gamma a$ for spheres more than a radius from the walls,
-# and no sphere ever reaches a wall.
+# $-\dot\gamma/2$: the walls and the neighbours perturb the velocity by less than the shear
+# velocity scale $\dot\gamma a$ and the spin by less than $\dot\gamma/4$, and no sphere
+# ever reaches a wall.
 
 
 def check_physics(scene, results: dict) -> None:

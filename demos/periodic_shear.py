@@ -99,7 +99,7 @@ def figures(scene, results: dict, out: Path, make_backend) -> None:
                              out / "temperature.png", ylabel="T / (gamma a)^2")
     msd = stats.get("msd")
     if msd and msd.get("t"):
-        viz.plot_time_series(np.asarray(msd["t"][1:]), {k: np.asarray(msd[k][1:]) for k in ("yy", "zz") if k in msd},
+        viz.plot_time_series(np.asarray(msd["t"][1:]), {k: np.asarray(msd[k][1:]) for k in ("y", "z") if k in msd},
                              out / "msd.png", ylabel="mean-square displacement", logy=True)
 
     # the disturbance flow at the final configuration, solved once more for the picture

@@ -277,38 +277,29 @@ class DPSResult:
 # ----------------------------------------------------------------------------------------
 @numba.njit(cache=True)
 def _flight_factors(t, inv_tau):
-    """(E, t phi1, t^2 phi2, t^2 psi) of a flight of duration t; h = t inv_tau (see module doc)."""
+    """(E, t phi1, t^2 phi2, t^2 psi) of a flight of duration t, h = t inv_tau (see module doc).
+
+    phi1 = (1 - e^-h)/h, phi2 = (h - 1 + e^-h)/h^2, psi = (1 - e^-h - h e^-h)/h^2.
+    """
     h = t * inv_tau
-    if h < 0.5:
-        # series: the closed forms cancel catastrophically as h -> 0 (no drag)
-        p1 = 0.0
-        p2 = 0.0
-        ps = 0.0
-        term = 1.0  # (-h)^k / k!
-        for k in range(22):
-            p1 += term / (k + 1)
-            p2 += term / ((k + 1) * (k + 2))
-            ps += term * (k + 1) / ((k + 2) * (k + 2 - 1) * (k + 2)) * (k + 2) / (k + 2)
-            term *= -h / (k + 1)
-        # psi = sum_m>=2 (-1)^m (m-1)/m! h^(m-2) = sum_k (-h)^k/k! * (k+1)/((k+1)(k+2)) ... exact below
-        ps = 0.0
-        term = 1.0
-        for k in range(22):
-            ps += term * (k + 1) / ((k + 1) * (k + 2))
-            term *= -h / (k + 1)
-        ps = 0.0
-        fact = 2.0  # m! for m = 2
-        hp = 1.0    # h^(m-2)
-        sign = 1.0
-        for m in range(2, 24):
-            ps += sign * (m - 1) / fact * hp
-            fact *= m + 1
-            hp *= h
-            sign = -sign
-        e = math.exp(-h)
-        return e, t * p1, t * t * p2, t * t * ps
     e = math.exp(-h)
-    return e, t * (1.0 - e) / h, t * t * (h - 1.0 + e) / (h * h), t * t * (1.0 - e - h * e) / (h * h)
+    if h >= 0.5:
+        return e, t * (1.0 - e) / h, t * t * (h - 1.0 + e) / (h * h), t * t * (1.0 - e - h * e) / (h * h)
+    # the closed forms cancel catastrophically as h -> 0 (no drag): sum their Taylor series,
+    # phi1 = sum (-h)^k/(k+1)!, phi2 = sum (-h)^k/(k+2)!, psi = sum (-h)^k (k+1)/(k+2)!
+    p1 = 0.0
+    p2 = 0.0
+    ps = 0.0
+    term = 1.0  # (-h)^k / (k+2)!
+    term *= 0.5
+    for k in range(24):
+        p2 += term
+        p1 += term * (k + 2)
+        ps += term * (k + 1)
+        term *= -h / (k + 3)
+        if abs(term) * (k + 3) < 1e-17:
+            break
+    return e, t * p1, t * t * p2, t * t * ps
 
 
 @numba.njit(cache=True)
@@ -400,6 +391,10 @@ def _first_contact(rx, ry, rz, gx, gy, gz, sigma, horizon, inv_tau, gam):
     vmax = math.sqrt(gxmax * gxmax + gy * gy + gz * gz)
     rmax = math.sqrt(rx * rx + ry * ry + rz * rz) + vmax * horizon
     amax = inv_tau * math.sqrt(wmax * wmax + gy * gy + gz * gz)
+    r0 = math.sqrt(rx * rx + ry * ry + rz * rz)
+    if r0 - sigma > vmax * horizon:
+        # too far apart to meet within the horizon (most candidate pairs of a step)
+        return np.inf
     m = 2.0 * rmax * amax  # -f'' <= m on [0, horizon]
     t = 0.0
     for _ in range(_MAX_ITER):
@@ -668,8 +663,8 @@ def _step_kernel(pos, vel, radii, mass, nb_ptr, nb_idx, pair_i, pair_j, dt, inv_
                 log_i = np.concatenate((log_i, np.empty(log_i.size + 16, dtype=np.int64)))
                 log_j = np.concatenate((log_j, np.empty(log_j.size + 16, dtype=np.int64)))
             log_t[nlog] = t
-            log_i[nlog] = i
-            log_j[nlog] = j
+            log_i[nlog] = min(i, j) if j >= 0 else i
+            log_j[nlog] = max(i, j) if j >= 0 else j
             nlog += 1
         ht, hp, size = _predict_partners(i, t, dt, pos, vel, loc_t, radii, cnt, nb_ptr, nb_idx, -1,
                                          inv_tau, gam, yc, lx, ly, lz, offset0, periodic_y, walls,
@@ -874,6 +869,12 @@ def initial_state(domain: Domain, particles: Particles, config: DPSConfig) -> DP
                     skin=config.skin * float(particles.radii.max()), offset=float(domain.offset))
 
 
+def _advance_offset(offset: float, shift: float, lx: float) -> float:
+    """Lees-Edwards offset + shift reduced to [0, Lx) (PeriodicBox.advance arithmetic)."""
+    offset = (offset + shift) % lx
+    return 0.0 if offset >= lx else offset
+
+
 def _domain_at(domain: Domain, offset: float) -> Domain:
     if isinstance(domain, PeriodicBox):
         return dataclasses.replace(domain, offset=offset)
@@ -910,16 +911,19 @@ class _PairList:
         self.rebuilds += 1
         self.built_at = state.step
 
-    def still_valid(self, time: float, skin: float) -> bool:
-        """True if no pair outside the list at build time can have reached contact by ``time``.
+    def bound(self, time: float) -> float:
+        """Upper bound on how far any pair can have moved relative to the other since the build.
 
         |r(t) - r(t1)| <= path_i + path_j + |gamma| R (t - t1) while |r| <= R = cutoff (the
         relative velocity is the peculiar-velocity difference plus gamma r_y e_x).
         """
         if self.covers_all:
-            return True
-        shear = abs(self.domain.shear_rate) * self.cutoff * (time - self.t_build)
-        return 2.0 * float(self.path.max()) + shear < skin
+            return 0.0
+        return 2.0 * float(self.path.max()) + abs(self.domain.shear_rate) * self.cutoff * (time - self.t_build)
+
+    def still_valid(self, time: float, skin: float) -> bool:
+        """True if no pair outside the list at build time can have reached contact by ``time``."""
+        return self.bound(time) < skin
 
 
 def simulate(
@@ -964,8 +968,14 @@ def simulate(
     if state.step == 0 and state.series_t.size == 0:
         _notify(on_sample, state, _sample(state, domain, masses, config))
     pairs.build(state)
+    growth = 0.0  # increase of pairs.bound over the last step
     while state.step < steps:
-        backup = (state.positions.copy(), state.velocities.copy(), state.displacement.copy(), pairs.path.copy())
+        before = pairs.bound(state.time)
+        if before + 1.5 * growth >= state.skin:
+            # rebuilding ahead of time is cheaper than redoing a step
+            pairs.build(state)
+            before = 0.0
+        backup = (state.positions.copy(), state.velocities.copy(), state.displacement.copy())
         while True:
             virial = np.zeros((3, 3))
             wall_imp = np.zeros((2, 3))
@@ -988,10 +998,11 @@ def simulate(
                 state.skin *= 2.0
                 logger.info("dps: skin raised to %g (one step moves more than the old skin)", state.skin)
             pairs.build(state)
-            backup = (backup[0], backup[1], backup[2], pairs.path.copy())
+            before = 0.0
+        growth = pairs.bound(state.time + state.dt) - before
         state.step += 1
         state.time = state.step * state.dt
-        state.offset = _domain_at(domain, state.offset + gam * ly * state.dt).offset if not walls else 0.0
+        state.offset = _advance_offset(state.offset, gam * ly * state.dt, lx) if not walls else 0.0
         state.n_collisions += int(ncoll)
         state.n_wall_collisions += int(nwall)
         if state.stats_started:

@@ -119,7 +119,7 @@ class FCMModel:
         if self.lubrication is not None and n > 1:
             lub = interactions.lubricated_mobility(
                 mobility, self.domain, positions, self.radii, self.viscosity, force, self.torque,
-                self.lubrication["range"], dipole=self.dipole != "none",
+                self.lubrication["range"], dipole=self.dipole,
             )
             result = lub.mobility
             pair_dipole += lub.dipole
@@ -155,12 +155,17 @@ class TrajectoryState:
     offset: float
     stresslet: np.ndarray | None = None
     sampled: int = -1  # last step whose sample is already in the statistics
+    jump: np.ndarray | None = None  # (N,3) velocity jumps accumulated over LE crossings
+
+    def __post_init__(self) -> None:
+        if self.jump is None:
+            self.jump = np.zeros_like(self.positions)
 
     def arrays(self) -> dict[str, np.ndarray]:
         out = {
             "step": np.array(self.step), "time": np.array(self.time), "positions": self.positions,
             "displacement": self.displacement, "history": self.history, "offset": np.array(self.offset),
-            "sampled": np.array(self.sampled),
+            "sampled": np.array(self.sampled), "jump": self.jump,
         }
         if self.stresslet is not None:
             out["stresslet"] = self.stresslet
@@ -171,7 +176,8 @@ class TrajectoryState:
         return cls(
             step=int(a["step"]), time=float(a["time"]), positions=np.array(a["positions"]),
             displacement=np.array(a["displacement"]), history=np.array(a["history"]),
-            offset=float(a["offset"]), sampled=int(a.get("sampled", -1)), stresslet=np.array(a["stresslet"]) if "stresslet" in a else None,
+            offset=float(a["offset"]), sampled=int(a.get("sampled", -1)),
+            jump=np.array(a["jump"]) if "jump" in a else None, stresslet=np.array(a["stresslet"]) if "stresslet" in a else None,
         )
 
 
@@ -218,7 +224,10 @@ def advance(model: FCMModel, state: TrajectoryState, dt: float, order: int, ev: 
     wrapped, jump = _velocity_jump(model.domain, state.positions + dx)
     state.positions = wrapped
     state.history = history + jump[None]
-    state.displacement = state.displacement + dx
+    # the history is expressed at each particle's current image, whose velocity differs from
+    # the continuous one by the jumps accumulated so far: undo them for the displacement
+    state.displacement = state.displacement + dx - dt * state.jump
+    state.jump = state.jump + jump
     state.offset = model.domain.offset
     state.stresslet = ev.mobility.stresslet
     state.step += 1
@@ -306,7 +315,7 @@ def run_fcm_dynamics(scene, state, out: Path, resume: bool = False) -> dict:
     steps = scene.time["steps"]
     order = SCHEME_ORDER[scene.time["scheme"]]
     every = scene.output["every"]
-    stats = _new_statistics(scene, state)
+    stats = _new_statistics(scene, state, model.domain)
     traj = TrajectoryWriter(out / "trajectory.xyz") if scene.output["trajectory"] else None
     warnings = model.backend.warnings(state.positions, state.radii)
 
@@ -317,7 +326,8 @@ def run_fcm_dynamics(scene, state, out: Path, resume: bool = False) -> dict:
         traj_state = TrajectoryState.from_arrays({k[4:]: v for k, v in arrays.items() if k.startswith("trj_")})
         if traj_state.positions.shape != state.positions.shape:
             raise ValueError(f"checkpoint has {traj_state.positions.shape[0]} particles, scene {state.n}")
-        stats = stats.__class__.from_arrays({k[4:]: v for k, v in arrays.items() if k.startswith("sta_")})
+        stats = stats.__class__.from_arrays({k[4:]: v for k, v in arrays.items() if k.startswith("sta_")},
+                                            domain=model.domain)
         model.domain.offset = traj_state.offset
         if traj is not None:
             traj.truncate(int(arrays["traj_bytes"]))
@@ -395,15 +405,16 @@ def _sample(stats, ts: TrajectoryState, model: FCMModel, ev: Evaluation) -> None
         angular_velocity=mob.angular_velocity - model.background.moments(ts.positions).angular_velocity,
         stresslet=mob.stresslet,
         pair_dipole=ev.pair_dipole,
+        domain=model.domain,
     )
 
 
-def _new_statistics(scene, state):
+def _new_statistics(scene, state, domain):
     from .stats import SuspensionStatistics
 
     return SuspensionStatistics(
         volume=float(np.prod(scene.size)), viscosity=scene.viscosity, shear_rate=scene.shear_rate,
-        radii=state.radii, species=state.species,
+        radii=state.radii, species=state.species, domain=domain,
     )
 
 
@@ -415,7 +426,7 @@ def run_fcm_static_samples(scene, state) -> dict:
     t0 = time.perf_counter()
     model = build_model(scene, state)
     setup_s = time.perf_counter() - t0
-    stats = _new_statistics(scene, state)
+    stats = _new_statistics(scene, state, model.domain)
     warnings = model.backend.warnings(state.positions, state.radii)
     positions = state.positions
     ev = None
@@ -475,3 +486,22 @@ def read_trajectory(path: str | Path) -> dict[str, np.ndarray]:
             omg.append(rows[:, 7:10])
     return {"t": np.array(frames_t), "offset": np.array(frames_off), "positions": np.array(pos),
             "velocity": np.array(vel), "omega": np.array(omg), "radius": radius}
+
+
+def integrate(model: FCMModel, positions: np.ndarray, dt: float, steps: int, order: int = 4,
+              state: TrajectoryState | None = None) -> TrajectoryState:
+    """Integrate dY/dt = V (eq 2-15) for ``steps`` steps without output: the core loop.
+
+    Args:
+        model: what moves the particles (its domain's LE offset advances with time).
+        positions: (N,3) initial positions (ignored when ``state`` continues a run).
+        dt: time step; order: Adams-Bashforth order (4 starts with three RK4 steps).
+    """
+    if state is None:
+        state = TrajectoryState(0, 0.0, np.asarray(positions, dtype=float).copy(),
+                                np.zeros_like(positions, dtype=float), np.zeros((0,) + np.shape(positions)),
+                                model.domain.offset)
+    for _ in range(steps):
+        ev = model.evaluate(state.positions, state.stresslet)
+        advance(model, state, dt, order, ev)
+    return state

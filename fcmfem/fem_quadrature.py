@@ -40,12 +40,13 @@ MIN_DEGREE, MAX_DEGREE = 4, 12
 def automatic_degree(h: float, sigma_dipole: float) -> int:
     """Quadrature degree that resolves the narrowest envelope on cells of edge length h.
 
-    A degree-p rule integrates Gaussian x polynomial integrands with an error that falls like
-    (h / sigma')^(p+1) once a cell spans a few sigma'; measured on the box meshes used here
-    (tests/test_fem_fcm.py), p = 4 + 2 ceil(h / sigma') keeps the envelope mass within 1e-5
-    of 1 for h / sigma' up to 4, and the rule saturates at degree 12.
+    Measured on structured box meshes (envelope mass and second moment of Delta' at random
+    centres): h/sigma' = 4 needs degree 8 for 2e-5, h/sigma' = 3 degree 6 for 2e-5 and
+    degree 8 for 3e-7, h/sigma' = 2 degree 4 for 7e-8.  p = 2 + 2 ceil(h / sigma') keeps
+    one degree in hand (the integrands are Gaussians times P2 basis functions, locally less
+    smooth than the total mass), within [MIN_DEGREE, MAX_DEGREE].
     """
-    p = MIN_DEGREE + 2 * int(np.ceil(h / sigma_dipole))
+    p = 2 + 2 * int(np.ceil(h / sigma_dipole))
     return int(min(max(p, MIN_DEGREE), MAX_DEGREE))
 
 

@@ -32,8 +32,14 @@ for the relative velocities dU of the close pairs (D: particle -> pair differenc
 mobility).  ``lubricated_velocities`` offers the thesis's explicit scheme (steps 1-7 of
 section 3-5: one FCM solve for U*, the forces B of eqs 2-46 to 2-51 from it, a second solve)
 and an implicit one that solves the equation above by GMRES, one FCM solve per iteration,
-preconditioned with each pair's own isolated-pair problem.  The explicit scheme is exactly
-that preconditioner applied once, so for an isolated pair both agree.
+preconditioned with each pair's own isolated-pair problem (the default; it converges in one
+iteration for an isolated pair and typically a few otherwise).  The explicit scheme is
+exactly that preconditioner applied once, so for an isolated pair both agree.
+``lubricated_mobility`` is the same for a solve returning a ``mobility.MobilityResult``.
+
+This project's spectral FCM reproduces the polynomials of table 2-5 (measured at eps = 0.1:
+0.04% axially, 0.2% tangentially, with stresslets), so the subtraction removes what this code
+resolves, not only what the thesis's code did; tests/test_interactions.py checks it.
 
 Bidisperse pairs: the thesis tabulates equal spheres only.  A pair of radii a_i, a_j is
 mapped onto the equal pair of radius a = 2 a_i a_j / (a_i + a_j) (the harmonic mean), gap
@@ -44,6 +50,7 @@ equal spheres; the logarithmic and O(1) terms of unequal pairs are only approxim
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass, field
 from typing import Callable
@@ -165,28 +172,54 @@ class RepulsionBarrier:
         return np.where(r < r_ref, self.force * w**2 * r / contact, 0.0)
 
 
+@dataclass
+class Interaction:
+    """Pair-interaction forces of one configuration.
+
+    Attributes:
+        forces: (N,3) total force on each particle (the monopoles to add).
+        pair_forces: the particle-particle pairs and their forces.
+    """
+
+    forces: np.ndarray
+    pair_forces: PairForces
+
+    @property
+    def dipole(self) -> np.ndarray:
+        """(3,3) pair-force dipole sum d (x) F (see ``PairForces.dipole``)."""
+        return self.pair_forces.dipole()
+
+    @property
+    def pairs(self) -> int:
+        """Number of interacting pairs."""
+        return len(self.pair_forces)
+
+
 def repulsion_forces(
     domain,
     positions: np.ndarray,
     radii: np.ndarray,
-    barrier: RepulsionBarrier,
+    force: "float | RepulsionBarrier",
+    range: float = 2.2,
     pairs=None,
-) -> tuple[np.ndarray, PairForces]:
+) -> Interaction:
     """Barrier forces of eq 2-30 between particles, and from the walls of a Couette cell.
 
     Args:
         domain: a ``particles`` domain (``walls``, ``size``; used for the pair search).
         positions: (N,3) centres.
         radii: (N,) or scalar radii.
-        barrier: F_ref and R_ref.
+        force: F_ref (scene units), or a ``RepulsionBarrier`` (then ``range`` is ignored).
+        range: R_ref in mean radii of each pair.
         pairs: optional candidate pairs (i, j, d) with d = x_i - x_j; by default every pair
             within R_ref is found with ``particles.pair_cutoff_pairs``.
 
     Returns:
-        (N,3) total barrier force on each particle (the monopoles to add), and the
-        particle-particle pairs with their forces (for the pair-dipole stress).  Wall forces
-        are in the total but not in the pair list: they have no partner particle.
+        The total barrier force on each particle and the particle-particle pairs with their
+        forces (for the pair-dipole stress).  Wall forces are in the total but not in the pair
+        list: they have no partner particle.
     """
+    barrier = force if isinstance(force, RepulsionBarrier) else RepulsionBarrier(float(force), float(range))
     positions = np.asarray(positions, dtype=float)
     n = positions.shape[0]
     radii = np.broadcast_to(np.asarray(radii, dtype=float), (n,))
@@ -201,7 +234,7 @@ def repulsion_forces(
     total = pf.particle_forces(n)
     if getattr(domain, "walls", False):
         total += wall_repulsion_forces(domain, positions, radii, barrier)
-    return total, pf
+    return Interaction(total, pf)
 
 
 def wall_repulsion_forces(domain, positions: np.ndarray, radii: np.ndarray, barrier: RepulsionBarrier) -> np.ndarray:
@@ -438,8 +471,8 @@ class LubricatedResult:
         velocity, angular_velocity: (N,3); stresslet: (N,3,3) as returned by the mobility.
         pair_forces: the lubrication forces (for the pair-dipole stress).
         mobility_calls: FCM mobility solves used; iterations: GMRES iterations (implicit).
-        residual: relative residual of the pair equations (0 for no pairs; not computed
-            for the explicit scheme, reported as nan).
+        residual: relative residual of the pair equations (0 for no pairs; None for the
+            explicit scheme, which does not compute it).
     """
 
     velocity: np.ndarray
@@ -448,7 +481,7 @@ class LubricatedResult:
     pair_forces: PairForces
     mobility_calls: int = 0
     iterations: int = 0
-    residual: float = 0.0
+    residual: float | None = 0.0
     info: dict = field(default_factory=dict)
 
 
@@ -462,8 +495,8 @@ def lubricated_velocities(
     torque: np.ndarray | None = None,
     pairs=None,
     scheme: str = "implicit",
-    rtol: float = 1e-6,
-    maxiter: int = 30,
+    rtol: float = 1e-4,
+    maxiter: int = 20,
 ) -> LubricatedResult:
     """FCM velocities with the lubrication forces of section 3-5 added to the monopoles.
 
@@ -478,7 +511,10 @@ def lubricated_velocities(
         scheme: "explicit" (the thesis: 2 solves, forces from the first solve's velocities)
             or "implicit" (the coupled equation solved to ``rtol`` by right-preconditioned
             GMRES, one solve per iteration, the first solve included).
-        rtol, maxiter: GMRES tolerance on the pair relative velocities, and its limit.
+        rtol, maxiter: GMRES tolerance on the pair relative velocities, and its limit.  The
+            default 1e-4 is well below the accuracy of the asymptotic forms of table 2-4
+            (about 1% at eps = 0.2) and above the noise of a rigidity iteration solved to
+            1e-6, whose differences GMRES sees; each iteration costs one mobility solve.
 
     With no pair in range this is one call of ``mobility_fn``.
     """
@@ -500,6 +536,9 @@ def lubricated_velocities(
     m_pair = lubrication.fcm_relative_mobility(lp.separation, radii[lp.i], radii[lp.j])
     precond = np.linalg.inv(np.eye(3) + np.einsum("pab,pbc->pac", m_pair, lp.resistance))
     du0 = lp.relative_velocity(base[0])
+    if not np.any(du0):
+        # no relative motion to resist: the forces vanish, and so does their response
+        return LubricatedResult(*base, pair_forces=_pair_forces(lp, du0), mobility_calls=1)
 
     def apply_precond(v: np.ndarray) -> np.ndarray:
         return np.einsum("pab,pb->pa", precond, v.reshape(npair, 3))
@@ -515,7 +554,7 @@ def lubricated_velocities(
         delta = response(x)
         result = tuple(b + dl for b, dl in zip(base, delta))
         return LubricatedResult(*result, pair_forces=_pair_forces(lp, x),
-                                mobility_calls=2, iterations=1, residual=float("nan"))
+                                mobility_calls=2, iterations=1, residual=None)
 
     x, delta, its, res = _gmres_pairs(du0.reshape(-1), apply_precond, response, lp, rtol, maxiter)
     calls = 1 + its
@@ -524,6 +563,79 @@ def lubricated_velocities(
     result = tuple(b + dl for b, dl in zip(base, delta))
     return LubricatedResult(*result, pair_forces=_pair_forces(lp, x), mobility_calls=calls,
                             iterations=its, residual=float(res))
+
+
+@dataclass
+class LubricatedMobility:
+    """``lubricated_mobility``'s answer: a ``mobility.MobilityResult`` and the pair forces.
+
+    Attributes:
+        mobility: the final particle motion; its ``solves`` and ``iterations`` are summed over
+            every mobility call made.
+        pair_forces: the lubrication forces.  gmres_iterations: see ``LubricatedResult``.
+    """
+
+    mobility: object
+    pair_forces: PairForces
+    gmres_iterations: int = 0
+
+    @property
+    def dipole(self) -> np.ndarray:
+        """(3,3) pair-force dipole of the lubrication forces."""
+        return self.pair_forces.dipole()
+
+    @property
+    def pairs(self) -> int:
+        """Number of lubricated pairs."""
+        return len(self.pair_forces)
+
+
+def lubricated_mobility(
+    mobility,
+    domain,
+    positions: np.ndarray,
+    radii: np.ndarray,
+    viscosity: float,
+    force: np.ndarray | None = None,
+    torque: np.ndarray | None = None,
+    range: float = 2.2,
+    dipole: "bool | str" = "stresslet",
+    pairs=None,
+    scheme: str = "implicit",
+    rtol: float = 1e-4,
+    maxiter: int = 20,
+) -> LubricatedMobility:
+    """``lubricated_velocities`` for a mobility solve that returns a ``MobilityResult``.
+
+    Args:
+        mobility: ``(force, torque) -> MobilityResult`` (e.g. ``solve_mobility`` bound to a
+            backend and configuration).
+        dipole: the FCM dipole model of ``mobility``: "stresslet" (or True) subtracts the
+            monopole+dipole resistance of table 2-5, "none"/"torque" (or False) the monopole one
+            (a torque-free force-driven pair has no rotlet, so "torque" resolves what monopoles do).
+        Other arguments as ``lubricated_velocities``; ``range`` in mean radii.
+    """
+    if isinstance(dipole, str):
+        model = "dipole" if dipole == "stresslet" else "monopole"
+    else:
+        model = "dipole" if dipole else "monopole"
+    lub = Lubrication(range=float(range), viscosity=float(viscosity), model=model)
+    calls = []
+
+    def fn(f, t):
+        res = mobility(f, t)
+        calls.append(res)
+        return res.velocity, res.angular_velocity, res.stresslet
+
+    out = lubricated_velocities(fn, domain, positions, radii, lub, force, torque, pairs, scheme, rtol, maxiter)
+    last = calls[-1]
+    final = dataclasses.replace(
+        last, velocity=out.velocity, angular_velocity=out.angular_velocity, stresslet=out.stresslet,
+        solves=sum(c.solves for c in calls), iterations=sum(c.iterations for c in calls),
+        info={**last.info, "lubrication_pairs": len(out.pair_forces),
+              "lubrication_mobility_calls": out.mobility_calls, "lubrication_residual": out.residual},
+    )
+    return LubricatedMobility(final, out.pair_forces, out.iterations)
 
 
 def _pair_forces(lp: LubricationPairs, x: np.ndarray) -> PairForces:
@@ -540,9 +652,6 @@ def _gmres_pairs(b, apply_precond, response, lp, rtol, maxiter):
     Returns x (P*3,), the response tuple, iterations, relative residual.
     """
     bnorm = np.linalg.norm(b)
-    if bnorm == 0.0:
-        zeros = tuple(np.zeros_like(a) for a in response(np.zeros_like(b)))
-        return np.zeros_like(b), zeros, 1, 0.0
     basis = [b / bnorm]
     z_list, resp_list = [], []
     h = np.zeros((maxiter + 1, maxiter))

@@ -350,8 +350,26 @@ def _bin_particles(wpos, hx, hy, hz, nx, ny, nz):
 
 
 @numba.njit(cache=True)
+def _sort_unique(buf, m):
+    """Sort buf[:m] in place (insertion sort: m <= 36) and drop repeats; returns the new length."""
+    for a in range(1, m):
+        v = buf[a]
+        b = a
+        while b > 0 and buf[b - 1] > v:
+            buf[b] = buf[b - 1]
+            b -= 1
+        buf[b] = v
+    k = 0
+    for a in range(m):
+        if k == 0 or buf[a] != buf[k - 1]:
+            buf[k] = buf[a]
+            k += 1
+    return k
+
+
+@numba.njit(cache=True)
 def _neighbour_cells(nx, ny, nz, hx, offset, periodic_y):
-    """For every cell, the sorted distinct cells that may hold a partner within one cell size.
+    """For every cell, the distinct cells that may hold a partner within one cell size.
 
     Rows across the sheared y boundary are searched at x shifted by -/+ offset / hx cells
     (partners above sit at x_j + offset in the image, below at x_j - offset).  Returns CSR
@@ -360,9 +378,11 @@ def _neighbour_cells(nx, ny, nz, hx, offset, periodic_y):
     ncell = nx * ny * nz
     buf = np.empty(64, dtype=np.int64)
     start = np.zeros(ncell + 1, dtype=np.int64)
-    cells = np.empty(ncell * 48, dtype=np.int64)
+    cells = np.empty(ncell * 36, dtype=np.int64)  # at most 3 rows x 4 x-cells x 3 z-cells
     pos = 0
     xs = np.empty(8, dtype=np.int64)
+    # with enough cells along every axis the 27 (or 36 across the shear) cells never repeat
+    distinct = nx >= 4 and nz >= 3 and (ny >= 3 or not periodic_y)
     for cx in range(nx):
         for cy in range(ny):
             for cz in range(nz):
@@ -401,12 +421,12 @@ def _neighbour_cells(nx, ny, nz, hx, offset, periodic_y):
                             rz = (cz + dcz) % nz
                             buf[m] = (xs[a] * ny + ry) * nz + rz
                             m += 1
-                uniq = np.unique(buf[:m])
-                c0 = (cx * ny + cy) * nz + cz
-                for k in range(uniq.size):
-                    cells[pos] = uniq[k]
+                if not distinct:
+                    m = _sort_unique(buf, m)
+                for k in range(m):
+                    cells[pos] = buf[k]
                     pos += 1
-                start[c0 + 1] = pos
+                start[(cx * ny + cy) * nz + cz + 1] = pos
     return start, cells[:pos]
 
 
@@ -428,8 +448,15 @@ def _pairs_kernel(pos, wpos, cutoff, lx, ly, lz, offset, periodic_y, nx, ny, nz)
     count = 0
     buf_j = np.empty(npart, dtype=np.int64)
     buf_d = np.empty((npart, 3))
+    # partners are read in cell order, from a copy laid out in that order (cache locality)
+    spos = np.empty((npart, 3))
+    for idx in range(npart):
+        spos[idx, 0] = pos[members[idx], 0]
+        spos[idx, 1] = pos[members[idx], 1]
+        spos[idx, 2] = pos[members[idx], 2]
     for i in range(npart):
         c = cell[i]
+        xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
         m = 0
         for k in range(nb_start[c], nb_start[c + 1]):
             cc = nb_cells[k]
@@ -438,8 +465,7 @@ def _pairs_kernel(pos, wpos, cutoff, lx, ly, lz, offset, periodic_y, nx, ny, nz)
                 if j <= i:
                     continue
                 dx, dy, dz = _min_image(
-                    pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], pos[i, 2] - pos[j, 2],
-                    lx, ly, lz, offset, periodic_y,
+                    xi - spos[idx, 0], yi - spos[idx, 1], zi - spos[idx, 2], lx, ly, lz, offset, periodic_y
                 )
                 if dx * dx + dy * dy + dz * dz < cut2:
                     # insertion keeps this i's partners sorted by j (a few dozen at most)
@@ -782,6 +808,65 @@ def _relax_kernel(pos, r, ylo, yhi, tol, max_sweeps, skin, lx, ly, lz, offset, p
     return max_sweeps, _max_overlap(pos, r, pi, pj, lx, ly, lz, offset, periodic_y)
 
 
+
+@numba.njit(cache=True)
+def _verlet_csr(pos, cutoff, lx, ly, lz, offset, periodic_y, nx, ny, nz):
+    """Symmetric neighbour lists within cutoff as CSR arrays (start (N+1,), partners)."""
+    npart = pos.shape[0]
+    pi, pj, _ = _pairs_kernel(pos, pos, cutoff, lx, ly, lz, offset, periodic_y, nx, ny, nz)
+    start = np.zeros(npart + 1, dtype=np.int64)
+    for k in range(pi.size):
+        start[pi[k] + 1] += 1
+        start[pj[k] + 1] += 1
+    start = np.cumsum(start)
+    fill = start[:-1].copy()
+    partners = np.empty(2 * pi.size, dtype=np.int64)
+    for k in range(pi.size):
+        partners[fill[pi[k]]] = pj[k]
+        fill[pi[k]] += 1
+        partners[fill[pj[k]]] = pi[k]
+        fill[pj[k]] += 1
+    return start, partners
+
+
+@numba.njit(cache=True)
+def _hard_sphere_mc(pos, r, ylo, yhi, picks, steps, skin, lx, ly, lz, offset, periodic_y, nx, ny, nz):
+    """Hard-sphere Monte Carlo: move sphere picks[k] by steps[k] (3,) unless it would overlap.
+
+    A move is accepted when every gap at contact radii r stays positive and y stays in
+    [ylo, yhi]; partners come from a Verlet list rebuilt once a sphere may have moved skin/2.
+    Returns the number of accepted moves.
+    """
+    cutoff = 2.0 * r.max() + skin
+    start, partners = _verlet_csr(pos, cutoff, lx, ly, lz, offset, periodic_y, nx, ny, nz)
+    moved = np.zeros(pos.shape[0])
+    accepted = 0
+    for k in range(picks.size):
+        p = picks[k]
+        step = math.sqrt(steps[k, 0] ** 2 + steps[k, 1] ** 2 + steps[k, 2] ** 2)
+        if moved[p] + step > 0.5 * skin:
+            start, partners = _verlet_csr(pos, cutoff, lx, ly, lz, offset, periodic_y, nx, ny, nz)
+            moved[:] = 0.0
+        x = pos[p, 0] + steps[k, 0]
+        y = pos[p, 1] + steps[k, 1]
+        z = pos[p, 2] + steps[k, 2]
+        if y < ylo[p] or y > yhi[p]:
+            continue
+        ok = True
+        for q in range(start[p], start[p + 1]):
+            o = partners[q]
+            dx, dy, dz = _min_image(x - pos[o, 0], y - pos[o, 1], z - pos[o, 2], lx, ly, lz, offset, periodic_y)
+            s = r[p] + r[o]
+            if dx * dx + dy * dy + dz * dz <= s * s:
+                ok = False
+                break
+        if ok:
+            pos[p, 0], pos[p, 1], pos[p, 2] = x, y, z
+            _wrap_point(pos, p, lx, ly, lz, offset, periodic_y)
+            moved[p] += step
+            accepted += 1
+    return accepted
+
 #: Relative inflation of the contact radii while relaxing, so that the final gaps are
 #: strictly above min_gap (by about this fraction of a radius) despite rounding.
 _RELAX_MARGIN = 1e-4
@@ -793,6 +878,8 @@ _STAGE_SWEEPS = 200
 _FINAL_SWEEPS = 20000
 _RSA_TRIES_PER_SPHERE = 2000
 _RSA_RETRIES = 6
+#: Hard-sphere Monte Carlo step, as a fraction of the smallest contact radius.
+_MC_STEP = 0.1
 
 
 def random_positions(
@@ -801,12 +888,16 @@ def random_positions(
     seed: int,
     min_gap: float = 0.0,
     wall_gap: float = 0.0,
+    mc_sweeps: int = 100,
 ) -> np.ndarray:
     """Random non-overlapping centres (N,3) for spheres of the given radii (N,).
 
     Every pair gap |d| - a_i - a_j is >= min_gap; with walls every clearance y - a and
     Ly - y - a is >= wall_gap.  Deterministic for a given seed.  RSA at reduced radii
-    (volume fraction 0.25), then growth to full size with overlap relaxation.
+    (volume fraction 0.25), then growth to full size with overlap relaxation, then
+    ``mc_sweeps`` sweeps of hard-sphere Monte Carlo (steps of 0.1 radius) that break up the
+    near-contacts left by the relaxation (about one per sphere at phi = 0.4) towards an
+    equilibrium hard-sphere structure.
     Raises PlacementError when the request is too dense (volume fraction of the spheres
     inflated by min_gap/2 above PHI_MAX_RANDOM), the box or slab is too small, or the
     relaxation does not converge.
@@ -838,12 +929,14 @@ def random_positions(
     lam = min(1.0, (_RSA_PHI / phi_eff) ** (1.0 / 3.0))
     placed, lam = _rsa_stage(domain, rng, r_sorted, ylo_s, yhi_s, lam)
     _growth_stage(domain, placed, r_sorted, ylo_s, yhi_s, lam, skin)
+    _mc_stage(domain, rng, placed, r_sorted, ylo_s, yhi_s, skin, int(mc_sweeps))
 
     pos = np.empty((npart, 3))
     pos[order] = placed
     bad = overlaps(domain, pos, r_eff)
     if bad or wall_violations(domain, pos, radii + float(wall_gap)):
-        raise PlacementError(f"random placement: {len(bad)} pairs still overlap after relaxation")  # pragma: no cover
+        # the relaxation stops with a margin, so only a bug can get here: refuse, never return overlaps
+        raise PlacementError(f"random placement: {len(bad)} pairs still overlap after relaxation")
     logger.info("placed %d spheres at volume fraction %.4f (seed %d)", npart, phi_eff, seed)
     return pos
 
@@ -941,3 +1034,20 @@ def _growth_stage(domain, placed, r_sorted, ylo, yhi, lam, skin) -> None:
             f"random placement: overlaps did not relax at volume fraction {phi:.3f} "
             f"(largest overlap {worst:.3g} after {done} sweeps): the packing jammed; use a lower volume fraction"
         )
+
+
+def _mc_stage(domain, rng, placed, r_sorted, ylo, yhi, skin, sweeps) -> None:
+    """Hard-sphere Monte Carlo at contact radii slightly inflated (gaps stay > min_gap), in place."""
+    npart = r_sorted.size
+    if sweeps <= 0 or npart < 2:
+        return
+    lx, ly, lz, offset, periodic_y = _domain_params(domain)
+    r = r_sorted * (1.0 + 0.5 * _RELAX_MARGIN)
+    if not domain.walls:
+        ylo, yhi = np.full(npart, -np.inf), np.full(npart, np.inf)
+    nx, ny, nz = _cell_counts(domain, 2.0 * float(r.max()) + skin, npart)
+    moves = sweeps * npart
+    picks = rng.integers(0, npart, size=moves)
+    steps = rng.uniform(-1.0, 1.0, size=(moves, 3)) * (_MC_STEP * float(r_sorted.min()))
+    accepted = _hard_sphere_mc(placed, r, ylo, yhi, picks, steps, skin, lx, ly, lz, offset, periodic_y, nx, ny, nz)
+    logger.debug("hard-sphere MC: %d sweeps, acceptance %.2f", sweeps, accepted / moves)

@@ -25,7 +25,16 @@ of one colour touch the same grid points; filtering runs in parallel over partic
 A sampled Gaussian of width sigma >= ~1.5 dx integrates to 1 to many digits (the trapezoid rule
 on a periodic grid is spectrally accurate: relative error ~ exp(-2 pi^2 sigma^2 / dx^2)), and the
 modes lost beyond the Nyquist wavenumber weigh ~ exp(-pi^2 sigma^2 / dx^2): results converge
-exponentially with the grid.
+exponentially with the grid (tests/test_spectral.py fits that rate).  The dipole envelope
+sigma' = 0.81 sigma converges more slowly than the monopole, so sigma'/dx sets the resolution.
+
+Truncation: the default 6 sigma (``forcing.DEFAULT_TRUNCATION``) costs 2.5e-7 (V) and 1e-7
+(Omega, E) relative to an untruncated envelope; 5 sigma costs 6e-5 / 2e-5 for 0.58 of the
+stencil, 4 sigma 5e-3 / 2e-3 for 0.30 of it (benchmarks/bench_spectral.py, table 2).
+
+Single-sphere truths the tests use (cubic box of side L, exact up to exponentially small terms):
+V 6 pi mu a / F = 1 - 2.8373 a/L + 4 (a/L)^3 (Hasimoto's constant; the cubic term is the k = 0
+mode of the Gaussian's exp(-k^2 sigma^2) - 1), Omega 8 pi mu a^3 / T = 1 - (4 pi/3)(a/L)^3.
 """
 
 from __future__ import annotations
@@ -169,13 +178,12 @@ def _spread_colored(order, starts, colors, pos, sig_m, sig_d, cut, force, gs, h,
     """Spread all particles; blocks of one colour run in parallel and never share grid points.
 
     order: particle indices sorted by block; starts: (nblocks+1,) offsets into order;
-    colors: list of arrays of block ids, one array per colour.
+    colors: (4, nblocks/4) block ids of each colour.
     """
     fx, fy, fz = f[0], f[1], f[2]
-    for col in range(len(colors)):
-        blocks = colors[col]
-        for bi in numba.prange(blocks.size):
-            blk = blocks[bi]
+    for col in range(colors.shape[0]):
+        for bi in numba.prange(colors.shape[1]):
+            blk = colors[col, bi]
             for q in range(starts[blk], starts[blk + 1]):
                 _spread_one(order[q], pos, sig_m, sig_d, cut, force, gs, h, shape, fx, fy, fz, use_f, use_g)
 
@@ -344,7 +352,7 @@ class _Blocks:
 
     order: np.ndarray
     starts: np.ndarray
-    colors: numba.typed.List
+    colors: np.ndarray
 
 
 class SpectralBackend:
@@ -378,6 +386,8 @@ class SpectralBackend:
             raise ValueError("size and viscosity must be positive")
         self.truncation = float(truncation)
         self.workers = int(workers) if workers is not None else numba.config.NUMBA_NUM_THREADS
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers!r}")
         self.spacing = self.size / np.asarray(self.grid)
         nx, ny, nz = self.grid
         self._kx = 2.0 * np.pi * np.fft.fftfreq(nx, d=self.spacing[0])
@@ -403,12 +413,20 @@ class SpectralBackend:
         """Disturbance moments V (N,3), Omega (N,3), E (N,3,3) of the flow forced by F (N,3), G (N,3,3)."""
         pos = self._wrap(positions)
         n = pos.shape[0]
-        env = Envelopes.from_radii(np.broadcast_to(np.asarray(radii, dtype=float), (n,)), self.truncation)
+        # Particles are visited in a space-filling-curve order: neighbours share grid cache lines,
+        # which halves the spreading/filtering time of a large random suspension.
+        order = self.spatial_order(pos)
+        pos = np.ascontiguousarray(pos[order])
+        radii = np.broadcast_to(np.asarray(radii, dtype=float), (n,))[order]
+        env = Envelopes.from_radii(radii, self.truncation)
         use_f, use_g = force is not None, dipole is not None
-        f_arr = np.zeros((n, 3)) if force is None else np.ascontiguousarray(force, dtype=float).reshape(n, 3)
+        f_arr = np.zeros((n, 3))
+        if use_f:
+            f_arr = np.ascontiguousarray(np.asarray(force, dtype=float).reshape(n, 3)[order])
         gs = np.zeros((n, 3, 3))
         if use_g:
-            gs = -np.asarray(dipole, dtype=float).reshape(n, 3, 3) / env.sigma_dipole[:, None, None] ** 2
+            g = np.asarray(dipole, dtype=float).reshape(n, 3, 3)[order]
+            gs = np.ascontiguousarray(-g / env.sigma_dipole[:, None, None] ** 2)
         numba.set_num_threads(min(self.workers, numba.config.NUMBA_NUM_THREADS))
 
         t0 = time.perf_counter()
@@ -421,7 +439,7 @@ class SpectralBackend:
         self._u_hat = fh
         self._u = scipy.fft.irfftn(fh, s=self.grid, axes=(1, 2, 3), workers=self.workers)
         t4 = time.perf_counter()
-        moments = self.filter_grid(self._u, pos, env, want_strain)
+        moments = _unpermute(self.filter_grid(self._u, pos, env, want_strain), order)
         t5 = time.perf_counter()
 
         self.timings = SolveTimings(t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4)
@@ -509,17 +527,23 @@ class SpectralBackend:
 
     # -- building blocks (public for tests and benchmarks) -------------------------------------
 
-    def spread_to_grid(self, pos, env: Envelopes, force, gs, use_f: bool = True, use_g: bool = True) -> np.ndarray:
+    def spread_to_grid(
+        self, pos, env: Envelopes, force, gs, use_f: bool = True, use_g: bool = True, parallel: bool | None = None
+    ) -> np.ndarray:
         """Force density of eq 2-9 on the grid, (3,nx,ny,nz), in the reused buffer.
 
-        pos (N,3) wrapped into the box, force (N,3), gs (N,3,3) = -G / sigma'^2.
+        pos (N,3) wrapped into the box, force (N,3), gs (N,3,3) = -G / sigma'^2.  ``parallel``:
+        use the coloured blocks (default: when numba has more than one thread and the box holds
+        at least 2 x 2 blocks two stencils wide).
         """
         f = self._force_grid
         f.fill(0.0)
         if not (use_f or use_g) or pos.shape[0] == 0:
             return f
         h = tuple(float(x) for x in self.spacing)
-        blocks = self._blocks(pos, float(env.cutoff.max()))
+        if parallel is None:
+            parallel = numba.get_num_threads() > 1
+        blocks = self._blocks(pos, float(env.cutoff.max())) if parallel else None
         args = (pos, env.sigma, env.sigma_dipole, env.cutoff, force, gs, h, self.grid, f, use_f, use_g)
         if blocks is None:
             _spread_serial(*args)
@@ -540,14 +564,21 @@ class SpectralBackend:
 
     # -- helpers -----------------------------------------------------------------------------
 
+    def spatial_order(self, pos: np.ndarray) -> np.ndarray:
+        """Permutation (N,) of particles pos (N,3) along a Morton (Z-order) curve of grid cells 8 points wide."""
+        cells = (pos / (8.0 * self.spacing)).astype(np.int64)
+        key = np.zeros(pos.shape[0], dtype=np.int64)
+        for bit in range(20):
+            for axis in range(3):
+                key |= ((cells[:, axis] >> bit) & 1) << (3 * bit + axis)
+        return np.argsort(key, kind="stable")
+
     def _wrap(self, positions: np.ndarray) -> np.ndarray:
         pos = np.asarray(positions, dtype=float).reshape(-1, 3)
         return np.ascontiguousarray(np.mod(pos, self.size))
 
     def _blocks(self, pos: np.ndarray, cutoff: float) -> _Blocks | None:
-        """Colour (x, y) blocks at least 2 stencils wide; None when parallel spreading cannot help."""
-        if numba.get_num_threads() < 2:
-            return None
+        """Colour (x, y) blocks at least 2 stencils wide; None when the box is too small for 2 x 2."""
         nb = []
         for axis in range(2):
             width = 2 * (math.ceil(cutoff / self.spacing[axis]) + 1) + 1
@@ -562,8 +593,17 @@ class SpectralBackend:
         starts = np.searchsorted(block[order], np.arange(nb[0] * nb[1] + 1))
         ids = np.arange(nb[0] * nb[1])
         colour = (ids // nb[1]) % 2 * 2 + (ids % nb[1]) % 2
-        colors = numba.typed.List([ids[colour == c].astype(np.int64) for c in range(4)])
+        # nb[0], nb[1] even: each colour holds the same number of blocks
+        colors = np.stack([ids[colour == c] for c in range(4)]).astype(np.int64)
         return _Blocks(order.astype(np.int64), starts.astype(np.int64), colors)
+
+
+def _unpermute(m: Moments, order: np.ndarray) -> Moments:
+    """Moments of particles listed in ``order`` back in the caller's order."""
+    inv = np.empty_like(order)
+    inv[order] = np.arange(order.size)
+    strain = None if m.strain is None else m.strain[inv]
+    return Moments(m.velocity[inv], m.angular_velocity[inv], strain)
 
 
 def _non_nyquist(n: int, full: bool) -> np.ndarray:

@@ -75,18 +75,19 @@ def render_flow_slice(
     plotter = pv.Plotter(off_screen=True, window_size=(900, 800))
     grid = cloud.delaunay_2d()
     plotter.add_mesh(grid, scalars="speed", cmap="viridis",
-                     scalar_bar_args={"title": "|u'|" if disturbance else "|u|"})
+                     scalar_bar_args={"title": "|u'|" if disturbance else "|u|", "vertical": True,
+                                      "position_x": 0.88, "position_y": 0.2})
     stride = max(1, resolution // 16)
     keep = np.zeros(n1 * n2, dtype=bool)
     keep.reshape(n1, n2)[::stride, ::stride] = True
     arrows = pv.PolyData(pts[keep])
     arrows["u"] = cloud["u"][keep]
-    scale = 0.6 * domain.size.max() / 16 / max(np.abs(arrows["u"]).max(), 1e-30)
+    scale = 1.2 * domain.size.max() / 16 / max(np.abs(arrows["u"]).max(), 1e-30)
     plotter.add_arrows(arrows.points, arrows["u"], mag=scale, color="white")
     for x, a in zip(np.asarray(positions), np.asarray(radii)):
         if abs(x[normal] - at) < a:
             plotter.add_mesh(pv.Sphere(radius=a, center=x), color="tomato", opacity=0.9)
-    plotter.view_vector([0, 0, 1] if normal == 2 else ([1, 0, 0] if normal == 0 else [0, 1, 0]))
+    {0: plotter.view_yz, 1: plotter.view_zx, 2: plotter.view_xy}[normal]()
     plotter.show_bounds(grid=False, location="outer", xtitle="x", ytitle="y", ztitle="z")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -158,6 +158,19 @@ def test_displacement_is_invariant_under_wrap():
     )
 
 
+def test_wrap_of_a_point_just_below_y0_stays_in_the_cell():
+    """y = -1e-18 wraps to y = Ly in floating point; that point is y = 0 of the cell above."""
+    box = PeriodicBox(size=[10.0, 8.0, 6.0], shear_rate=1.0, offset=2.5)
+    x = np.array([[5.0, -1e-18, 3.0], [5.0, 8.0, 3.0]])
+    v0 = np.zeros((2, 3))
+    w, v = box.wrap(x, v0)
+    assert np.all((w >= 0.0) & (w < box.size))
+    ref = np.array([[1.0, 1.0, 1.0]])
+    np.testing.assert_allclose(box.displacement(w, ref), box.displacement(x, ref), atol=1e-12)
+    # the velocity relative to the local shear flow is unchanged by the crossing
+    np.testing.assert_allclose(v - box.background_velocity(w), v0 - box.background_velocity(x), atol=1e-12)
+
+
 def test_particle_crossing_the_sheared_boundary():
     box = PeriodicBox(size=[10.0, 8.0, 6.0], shear_rate=0.7, offset=2.9)
     ly = box.size[1]

@@ -1,0 +1,714 @@
+"""Finite-element Stokes backend of the FCM: Taylor-Hood elements on a tetrahedral mesh.
+
+The disturbance flow u' of N Gaussian particles solves (thesis eqs 2-1, 2-2, 2-9)
+
+    -mu lap u' + grad p = f - <f>_conv,     div u' = 0,
+
+in the box [0,Lx]x[0,Ly]x[0,Lz] with Taylor-Hood P2-P1 elements (``degree`` = 2):
+
+* ``kind="periodic"``: triply periodic.  The mean force density is removed (the spectral
+  k = 0 mode) and the velocity is reported in the gauge of zero mean fluid velocity, the
+  spectral convention, so that FE and spectral mobilities are comparable.
+* ``kind="couette"``: walls at y = 0 and y = Ly with u' = 0, periodic in x and z.  The
+  background u_inf = shear_rate (y - Ly/2) e_x is added by ``mobility.ShearFlow``; it
+  satisfies the moving-wall conditions itself, so only the disturbance is solved here.
+
+Periodicity is imposed with dolfinx_mpc constraints, one for each non-empty set of periodic
+axes (faces, edges, corner: seven for the triply periodic box, three for Couette), each slave
+mapped straight onto a master on the origin side: a single constraint per axis gives wrong
+values on edges and corners (DESIGN.md).  The forcing right-hand side is assembled by our own
+quadrature (``fem_quadrature``), so the constraint is applied to it by hand: slave
+contributions are added to their masters (b <- K^T b), and after the solve the slave values
+are back-substituted (u = K u_reduced).  Filtering at the same quadrature points is then the
+exact transpose of spreading, and the mobility matrix is symmetric.
+
+Net force in Couette cells (``net_force``): a net force along the walls in a cell periodic in
+x and z drives a channel flow whose size depends on Lx Lz.  Conventions:
+
+* ``"flux"`` (default): a uniform mean pressure gradient G, a Lagrange multiplier, keeps the
+  net flow rate through the cell zero, int u'_x = int u'_z = 0, the analogue of the periodic
+  zero-mean-velocity gauge; the mobility stays symmetric.  Implemented as
+  u' <- u' - sum_l G_l u_l with u_l the response to a unit uniform force density along
+  l in {x, z} (solved once at setup) and G from the 2x2 flux system.
+* ``"balanced"``: the mean force density is removed, f <- f - F_net/|Omega| (a pressure
+  gradient balancing the net force, the analogue of the spectral k = 0 removal); the walls
+  carry no net force; the mobility is *not* symmetric under this convention.
+* ``"walls"``: nothing is removed; the walls carry the net force and a mean channel flow
+  develops.
+In the periodic box the mean force is always removed (the problem has no solution otherwise).
+
+Linear solvers, set up once per backend (operator assembly, AMG hierarchy or factorisation):
+
+* ``"lu"``: MUMPS on the monolithic matrix, with the gauge fixed by pinning one velocity
+  node (periodic) and one pressure dof instead of a nullspace; the factorisation is reused for
+  every right-hand side.
+* ``"fieldsplit"``: MINRES with the block-diagonal preconditioner diag(AMG(A_uu), M_p / mu),
+  nullspaces (constant velocities in the periodic box, constant pressure) that vanish on
+  slave dofs, and a zero-weight pressure mass term so that slave pressure rows carry a unit
+  diagonal.
+User PETSc options (``petsc_options``, without prefix) override the defaults.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import ufl
+from mpi4py import MPI
+from petsc4py import PETSc
+from scipy.special import erf
+
+import dolfinx_mpc
+from dolfinx import fem, io
+
+from . import forcing
+from .fem_quadrature import EnvelopeQuadrature, automatic_degree
+from .meshes import box_mesh, bounding_box, read_gmsh
+
+log = logging.getLogger(__name__)
+
+KINDS = ("periodic", "couette")
+LINEAR = ("fieldsplit", "lu")
+NET_FORCE = ("flux", "balanced", "walls")
+
+#: Largest cell edge, in units of the dipole width sigma', that the tests show resolving the
+#: particle: at h = 3 sigma' (8^3 cells, L = 2 pi, a = 1) V is within 0.2% and Omega within
+#: 1% of the converged FE answer (tests/test_fem_fcm.py, benchmarks/bench_fem_solver.py).
+RESOLUTION_LIMIT = 3.0
+#: Fraction of the monopole envelope mass outside the fluid above which a wall warning is issued.
+WALL_MASS_LIMIT = 1e-3
+
+_ADD, _INSERT = PETSc.InsertMode.ADD, PETSc.InsertMode.INSERT
+_REVERSE, _FORWARD = PETSc.ScatterMode.REVERSE, PETSc.ScatterMode.FORWARD
+
+DEFAULT_OPTIONS = {
+    "lu": {
+        "ksp_type": "preonly",
+        # the Stokes matrix is symmetric indefinite: MUMPS LDL^T (SYM=2) halves the flops and
+        # the memory of LU (measured: 2.7e9 vs 5.2e9 flops on 4k dofs, 1.2 s vs 2.9 s)
+        "pc_type": "cholesky",
+        "pc_factor_mat_solver_type": "mumps",
+        # room for the delayed pivots of the indefinite factorisation
+        "mat_mumps_icntl_14": 80,
+    },
+    "fieldsplit": {
+        "ksp_type": "minres",
+        "pc_type": "fieldsplit",
+        "pc_fieldsplit_type": "additive",
+        "fieldsplit_u_ksp_type": "preonly",
+        "fieldsplit_u_pc_type": "gamg",
+        "fieldsplit_p_ksp_type": "preonly",
+        "fieldsplit_p_pc_type": "jacobi",
+        "ksp_max_it": 2000,
+    },
+}
+
+
+@dataclass
+class SolveStats:
+    """Diagnostics of the last linear solve: Krylov iterations, relative residual, wall time (s)."""
+
+    iterations: int = 0
+    residual: float = 0.0
+    seconds: float = 0.0
+
+
+def periodic_maps(size: np.ndarray, axes: tuple[int, ...], tol: float):
+    """Indicator/relation pairs of the corner-safe periodic constraints.
+
+    One pair per non-empty subset S of the periodic ``axes``: the slaves are the dofs on the
+    upper faces x_a = L_a of every a in S and on no other upper periodic face, mapped to
+    x - sum_{a in S} L_a e_a, which lies on the origin side and is never a slave.
+    """
+    maps = []
+    for r in range(1, len(axes) + 1):
+        for subset in itertools.combinations(axes, r):
+            others = tuple(a for a in axes if a not in subset)
+
+            def indicator(x, subset=subset, others=others):
+                on = np.ones(x.shape[1], dtype=bool)
+                for a in subset:
+                    on &= np.isclose(x[a], size[a], atol=tol)
+                for a in others:
+                    on &= ~np.isclose(x[a], size[a], atol=tol)
+                return on
+
+            def relation(x, subset=subset):
+                y = np.array(x, copy=True)
+                for a in subset:
+                    y[a] -= size[a]
+                return y
+
+            maps.append((indicator, relation))
+    return maps
+
+
+class _Constraint:
+    """A finalized dolfinx_mpc periodic constraint with the index arrays of K^T b."""
+
+    def __init__(self, space: fem.FunctionSpace, maps, bcs):
+        self.mpc = dolfinx_mpc.MultiPointConstraint(space)
+        for indicator, relation in maps:
+            self.mpc.create_periodic_constraint_geometrical(space, indicator, relation, bcs)
+        self.mpc.finalize()
+        self.space = self.mpc.function_space
+        imap = self.space.dofmap.index_map
+        self.bs = self.space.dofmap.index_map_bs
+        self.n_owned = imap.size_local * self.bs
+        self.n_local = (imap.size_local + imap.num_ghosts) * self.bs
+        slaves = np.asarray(self.mpc.slaves, dtype=np.int64)
+        self.owned_slaves = slaves[slaves < self.n_owned]
+        masters = self.mpc.masters
+        coeffs, coffs = self.mpc.coefficients()
+        m_off = masters.offsets
+        counts = m_off[self.owned_slaves + 1] - m_off[self.owned_slaves]
+        take = np.concatenate([np.arange(m_off[s], m_off[s + 1]) for s in self.owned_slaves]) \
+            if self.owned_slaves.size else np.zeros(0, dtype=np.int64)
+        ctake = np.concatenate([np.arange(coffs[s], coffs[s + 1]) for s in self.owned_slaves]) \
+            if self.owned_slaves.size else np.zeros(0, dtype=np.int64)
+        self.k_slave = np.repeat(self.owned_slaves, counts)
+        self.k_master = np.asarray(masters.array, dtype=np.int64)[take]
+        self.k_coeff = np.asarray(coeffs)[ctake]
+
+    def apply_transpose(self, vec: PETSc.Vec) -> None:
+        """b <- K^T b for a vector holding per-process partial sums (owned and ghost entries)."""
+        vec.ghostUpdate(addv=_ADD, mode=_REVERSE)
+        with vec.localForm() as loc:
+            a = loc.array
+            a[self.n_owned:] = 0.0
+            np.add.at(a, self.k_master, self.k_coeff * a[self.k_slave])
+            a[self.owned_slaves] = 0.0
+        vec.ghostUpdate(addv=_ADD, mode=_REVERSE)
+        vec.ghostUpdate(addv=_INSERT, mode=_FORWARD)
+
+    def owned_nonslave_ones(self) -> np.ndarray:
+        """(n_owned,) 1 on owned dofs that are not slaves, 0 on slaves."""
+        ones = np.ones(self.n_owned)
+        ones[self.owned_slaves] = 0.0
+        return ones
+
+
+class FEMBackend:
+    """Taylor-Hood FE Stokes solver of the FCM disturbance flow (``mobility.StokesBackend``).
+
+    Args:
+        kind: "periodic" (triply periodic box) or "couette" (walls at y = 0, Ly).
+        size: (3,) box lengths (Lx, Ly, Lz).
+        viscosity: fluid viscosity mu.
+        cells: structured mesh cubes per axis (each split into 6 tetrahedra), unless ``mesh``.
+        mesh: path to a gmsh .msh file of the same box (e.g. from meshes/couette_graded.py).
+        degree: velocity degree (2: P2-P1).
+        linear: "fieldsplit" (MINRES, block preconditioner) or "lu" (MUMPS, factorised once).
+        rtol: Krylov relative tolerance (fieldsplit).
+        petsc_options: extra PETSc options (no prefix) overriding the defaults.
+        truncation: envelope cutoff in units of sigma.
+        quadrature_degree: quadrature degree of the envelopes; None picks it from h / sigma'.
+        net_force: Couette convention for the net force along the walls (module docstring).
+        comm: MPI communicator.
+    """
+
+    def __init__(
+        self,
+        kind: str,
+        size,
+        viscosity: float,
+        cells: tuple[int, int, int] = (16, 16, 16),
+        mesh: str | None = None,
+        degree: int = 2,
+        linear: str = "fieldsplit",
+        rtol: float = 1e-8,
+        petsc_options: dict | None = None,
+        truncation: float = forcing.DEFAULT_TRUNCATION,
+        quadrature_degree: int | None = None,
+        net_force: str = "flux",
+        comm: MPI.Comm = MPI.COMM_WORLD,
+    ):
+        if kind not in KINDS:
+            raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+        if linear not in LINEAR:
+            raise ValueError(f"linear must be one of {LINEAR}, got {linear!r}")
+        if net_force not in NET_FORCE:
+            raise ValueError(f"net_force must be one of {NET_FORCE}, got {net_force!r}")
+        if degree != 2:
+            raise NotImplementedError("only Taylor-Hood P2-P1 (degree=2) is implemented")
+        t0 = time.perf_counter()
+        self.kind, self.linear, self.degree = kind, linear, degree
+        self.size = np.asarray(size, dtype=float).reshape(3)
+        self.viscosity = float(viscosity)
+        self.cells = tuple(int(c) for c in cells) if mesh is None else None
+        self.mesh_path = None if mesh is None else str(mesh)
+        self.rtol = float(rtol)
+        self.truncation = float(truncation)
+        self.quadrature_degree = quadrature_degree
+        self.net_force = "removed" if kind == "periodic" else net_force
+        self.comm = comm
+        self.periodic_axes = (0, 1, 2) if kind == "periodic" else (0, 2)
+        self.lengths = np.array([self.size[a] if a in self.periodic_axes else 0.0 for a in range(3)])
+
+        self.msh = box_mesh(comm, self.size, self.cells) if mesh is None else read_gmsh(mesh, comm)
+        self._check_domain()
+        self._build_spaces()
+        self._build_constraints()
+        self._assemble()
+        self._build_solver(petsc_options or {})
+        self._build_quadrature()
+        self._build_integration_vectors()
+        self.stats = SolveStats()
+        self.solves = 0
+        self.solve_seconds = 0.0
+        self._pairs_key = None
+        self._last_quadrature_degree = None
+        if self.kind == "couette" and self.net_force == "flux":
+            self._build_flux_modes()
+        self.setup_seconds = time.perf_counter() - t0
+        log.info("FEM %s backend: %d dofs, setup %.2f s", kind, self.dofs, self.setup_seconds)
+
+    # ------------------------------------------------------------------ setup
+    def _check_domain(self) -> None:
+        lo, hi = bounding_box(self.msh)
+        ext = self.size.max()
+        if np.any(np.abs(lo) > 1e-8 * ext) or np.any(np.abs(hi - self.size) > 1e-8 * ext):
+            raise ValueError(f"mesh spans {lo} .. {hi}, expected [0, {self.size}]")
+        self._tol = 1e-8 * ext
+
+    def _build_spaces(self) -> None:
+        cell = self.msh.ufl_cell()
+        self.V = fem.FunctionSpace(self.msh, ufl.VectorElement("Lagrange", cell, self.degree))
+        self.Q = fem.FunctionSpace(self.msh, ufl.FiniteElement("Lagrange", cell, self.degree - 1))
+        self.bcs_v: list = []
+        self.wall_blocks = np.zeros(0, dtype=np.int32)
+        if self.kind == "couette":
+            ly, tol = self.size[1], self._tol
+            self.wall_blocks = fem.locate_dofs_geometrical(
+                self.V, lambda x: np.isclose(x[1], 0.0, atol=tol) | np.isclose(x[1], ly, atol=tol))
+            self.bcs_v.append(fem.dirichletbc(np.zeros(3, dtype=PETSc.ScalarType), self.wall_blocks, self.V))
+        # LU fixes the gauge by pinning dofs at the centre of the box (never on a periodic face)
+        self.pin_v = np.zeros(0, dtype=np.int32)
+        self.pin_p = np.zeros(0, dtype=np.int32)
+        self.bcs_pin_v, self.bcs_pin_p = [], []
+        if self.linear == "lu":
+            self.pin_p = self._nearest_owned_dof(self.Q, 0.5 * self.size)
+            self.bcs_pin_p.append(fem.dirichletbc(PETSc.ScalarType(0), self.pin_p, self.Q))
+            if self.kind == "periodic":
+                self.pin_v = self._nearest_owned_dof(self.V, 0.5 * self.size)
+                self.bcs_pin_v.append(fem.dirichletbc(np.zeros(3, dtype=PETSc.ScalarType), self.pin_v, self.V))
+
+    def _nearest_owned_dof(self, space: fem.FunctionSpace, target: np.ndarray) -> np.ndarray:
+        """Block index (array of 0 or 1 entries) of the owned dof node nearest to target, one per comm."""
+        n = space.dofmap.index_map.size_local
+        x = space.tabulate_dof_coordinates()[:n]
+        dist = np.linalg.norm(x - target, axis=1)
+        i = int(np.argmin(dist)) if n else -1
+        best = self.comm.allreduce((float(dist[i]) if n else np.inf, self.comm.rank), op=MPI.MINLOC)
+        return np.array([i] if best[1] == self.comm.rank else [], dtype=np.int32)
+
+    def _build_constraints(self) -> None:
+        maps = periodic_maps(self.size, self.periodic_axes, self._tol)
+        self.cv = _Constraint(self.V, maps, self.bcs_v + self.bcs_pin_v)
+        self.cp = _Constraint(self.Q, maps, self.bcs_pin_p)
+        self.Vm, self.Qm = self.cv.space, self.cp.space
+        if not np.array_equal(self.Vm.dofmap.list.array, self.V.dofmap.list.array):
+            raise RuntimeError("dolfinx_mpc renumbered the velocity dofs; the envelope quadrature needs V's numbering")
+        imv, imq = self.V.dofmap.index_map, self.Q.dofmap.index_map
+        self.dofs = 3 * imv.size_global + imq.size_global
+
+    def _forms(self):
+        u, v = ufl.TrialFunction(self.V), ufl.TestFunction(self.V)
+        p, q = ufl.TrialFunction(self.Q), ufl.TestFunction(self.Q)
+        mu = fem.Constant(self.msh, PETSc.ScalarType(self.viscosity))
+        zero = fem.Constant(self.msh, PETSc.ScalarType(0.0))
+        dx = ufl.dx
+        # mu grad:grad equals the symmetric-gradient form for div-free fields with no-slip or
+        # periodic boundaries, and decouples the velocity components for the AMG.
+        a = [[fem.form(mu * ufl.inner(ufl.grad(u), ufl.grad(v)) * dx), fem.form(-p * ufl.div(v) * dx)],
+             [fem.form(-q * ufl.div(u) * dx), fem.form(zero * p * q * dx)]]
+        pre = [[a[0][0], None], [None, fem.form(p * q / mu * dx)]]
+        return a, pre
+
+    def _assemble(self) -> None:
+        a, pre = self._forms()
+        cons = [self.cv.mpc, self.cp.mpc]
+        bcs = self.bcs_v + self.bcs_pin_v + self.bcs_pin_p
+        self.A = dolfinx_mpc.create_matrix_nest(a, cons)
+        dolfinx_mpc.assemble_matrix_nest(self.A, a, cons, bcs)
+        self.A.assemble()
+        self.P = None
+        if self.linear == "fieldsplit":
+            self.P = dolfinx_mpc.create_matrix_nest(pre, cons)
+            dolfinx_mpc.assemble_matrix_nest(self.P, pre, cons, bcs)
+            self.P.assemble()
+        self.uh = fem.Function(self.Vm, name="velocity")
+        self.ph = fem.Function(self.Qm, name="pressure")
+        self._bu = fem.Function(self.Vm)
+        self._bp = fem.Function(self.Qm)
+        # owned velocity entries whose right-hand side must vanish: walls and pins
+        zero_blocks = np.concatenate([self.wall_blocks[self.wall_blocks < self.V.dofmap.index_map.size_local],
+                                      self.pin_v]).astype(np.int64)
+        self._zero_rows_u = (3 * zero_blocks[:, None] + np.arange(3)).reshape(-1)
+
+    def _build_solver(self, user_options: dict) -> None:
+        t0 = time.perf_counter()
+        self.prefix = f"fcmfem_stokes_{id(self)}_"
+        options = {**DEFAULT_OPTIONS[self.linear], **user_options}
+        if self.linear == "fieldsplit":
+            options.setdefault("ksp_rtol", self.rtol)
+        opts = PETSc.Options()
+        for key, value in options.items():
+            opts[self.prefix + key] = value
+        self.options = options
+        ksp = PETSc.KSP().create(self.comm)
+        ksp.setOptionsPrefix(self.prefix)
+        self.nullspace = None
+        # Right-hand side and solution live in monolithic vectors laid out [u owned, p owned]
+        # on each process, the row layout of the nest matrix and of its AIJ conversion.
+        self._x_mono, self._b_mono = self.A.createVecs()
+        if self.linear == "lu":
+            self.A_mono = self.A.convert("aij")
+            ksp.setOperators(self.A_mono)
+        else:
+            a00 = self.A.getNestSubMatrix(0, 0)
+            a00.setBlockSize(3) if a00.getBlockSize() != 3 else None
+            ksp.setOperators(self.A, self.P)
+            pc = ksp.getPC()
+            pc.setType("fieldsplit")
+            isets = self.P.getNestISs()[0]
+            pc.setFieldSplitIS(("u", isets[0]), ("p", isets[1]))
+            self._set_nullspace()
+        ksp.setFromOptions()
+        self.ksp = ksp
+        self.convert_seconds = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        ksp.setUp()
+        if self.linear == "fieldsplit":
+            for sub in ksp.getPC().getFieldSplitSubKSP():
+                sub.setUp()
+        self.factor_seconds = time.perf_counter() - t1
+        log.info("linear solver %s set up in %.2f s", self.linear, self.factor_seconds)
+
+    def _mono_vector(self, u_owned: np.ndarray | None, p_owned: np.ndarray | None) -> PETSc.Vec:
+        vec = self._b_mono.duplicate()
+        nu = self.cv.n_owned
+        vec.array[:nu] = 0.0 if u_owned is None else u_owned
+        vec.array[nu:] = 0.0 if p_owned is None else p_owned
+        return vec
+
+    def _set_nullspace(self) -> None:
+        """Constant pressure (and, periodic, constant velocities), zero on slave dofs."""
+        vecs = []
+        ones_u = self.cv.owned_nonslave_ones().reshape(-1, 3)
+        if self.kind == "periodic":
+            for k in range(3):
+                u = np.zeros_like(ones_u)
+                u[:, k] = ones_u[:, k]
+                vecs.append(self._mono_vector(u.reshape(-1), None))
+        vecs.append(self._mono_vector(None, self.cp.owned_nonslave_ones()))
+        for v in vecs:
+            v.normalize()
+        self.nullspace = PETSc.NullSpace().create(vectors=vecs, comm=self.comm)
+        self._nullspace_vectors = vecs
+        if not self.nullspace.test(self.A):
+            log.warning("the Stokes nullspace does not annihilate the assembled operator")
+        self.A.setNullSpace(self.nullspace)
+
+    def _build_quadrature(self) -> None:
+        tdim = 3
+        n_owned = self.msh.topology.index_map(tdim).size_local
+        gdofs = self.msh.geometry.dofmap.array.reshape(-1, 4)[:n_owned]
+        vertices = self.msh.geometry.x[gdofs]
+        cell_dofs = self.V.dofmap.list.array.reshape(-1, self.V.dofmap.dof_layout.num_dofs)[:n_owned]
+        self.quad = EnvelopeQuadrature(vertices, cell_dofs, self.lengths, self.degree)
+        self.n_blocks = self.V.dofmap.index_map.size_local + self.V.dofmap.index_map.num_ghosts
+
+    def _build_integration_vectors(self) -> None:
+        """w_i = int phi_i dx for velocity and pressure, full (no constraint) and reduced (K^T w)."""
+        v, q = ufl.TestFunction(self.V), ufl.TestFunction(self.Q)
+        one3 = fem.Constant(self.msh, PETSc.ScalarType((1.0, 1.0, 1.0)))
+        one = fem.Constant(self.msh, PETSc.ScalarType(1.0))
+        lv, lq = fem.form(ufl.inner(one3, v) * ufl.dx), fem.form(one * q * ufl.dx)
+
+        def owned(vec, n):
+            vec.ghostUpdate(addv=_ADD, mode=_REVERSE)
+            return vec.array[:n].copy()
+
+        self.w_u = owned(fem.petsc.assemble_vector(lv), self.cv.n_owned).reshape(-1, 3)
+        self.w_p = owned(fem.petsc.assemble_vector(lq), self.cp.n_owned)
+        self.w_u_red = owned(dolfinx_mpc.assemble_vector(lv, self.cv.mpc), self.cv.n_owned).reshape(-1, 3)
+        self.volume = self.comm.allreduce(float(self.w_p.sum()), op=MPI.SUM)
+
+    def _build_flux_modes(self) -> None:
+        """Responses u_l to a unit uniform force density along x and z, and their flux matrix."""
+        self._flux_axes = (0, 2)
+        self._flux_modes = []
+        for axis in self._flux_axes:
+            rhs = np.zeros_like(self.w_u_red)
+            rhs[:, axis] = self.w_u_red[:, axis]
+            self._solve_owned_rhs(rhs.reshape(-1))
+            self._flux_modes.append((self._local(self.uh).copy(), self._local(self.ph).copy()))
+        m = np.array([[self._flux(mode[0], k) for mode in self._flux_modes] for k in self._flux_axes])
+        self._flux_matrix = m
+        self.solves = 0
+        self.solve_seconds = 0.0
+
+    # ------------------------------------------------------------------ linear algebra
+    @staticmethod
+    def _local(f: fem.Function) -> np.ndarray:
+        """Writable view of a Function's local (owned + ghost) dof values."""
+        return f.x.array
+
+    def _solve_owned_rhs(self, b_owned: np.ndarray, bp_owned: np.ndarray | None = None) -> None:
+        """Solve with reduced right-hand sides (owned entries, K^T applied) for u and p (default 0).
+
+        The solution, slaves back-substituted, is left in ``self.uh`` and ``self.ph``.
+        """
+        t0 = time.perf_counter()
+        b = b_owned.copy()
+        b[self._zero_rows_u] = 0.0
+        bp = np.zeros(self.cp.n_owned) if bp_owned is None else bp_owned.copy()
+        bp[self.pin_p] = 0.0
+        nu = self.cv.n_owned
+        self._b_mono.array[:nu] = b
+        self._b_mono.array[nu:] = bp
+        if self.nullspace is not None:
+            self.nullspace.remove(self._b_mono)
+        self.ksp.solve(self._b_mono, self._x_mono)
+        self.uh.vector.array[:nu] = self._x_mono.array[:nu]
+        self.ph.vector.array[:] = self._x_mono.array[nu:]
+        residual = self._true_residual()
+        reason = self.ksp.getConvergedReason()
+        if reason < 0:
+            log.warning("Stokes solve diverged (PETSc reason %d) after %d iterations", reason,
+                        self.ksp.getIterationNumber())
+        for f, c in ((self.uh, self.cv), (self.ph, self.cp)):
+            f.vector.ghostUpdate(addv=_INSERT, mode=_FORWARD)  # masters may be ghosts
+            c.mpc.backsubstitution(f.vector)
+        self.stats = SolveStats(self.ksp.getIterationNumber(), float(residual), time.perf_counter() - t0)
+        self.solves += 1
+        self.solve_seconds += self.stats.seconds
+
+    def _true_residual(self) -> float:
+        """|b - A x| / |b| of the last solve (the reduced system, before back-substitution)."""
+        bnorm = self._b_mono.norm()
+        if bnorm == 0.0:
+            return 0.0
+        r = self._b_mono.duplicate()
+        self.A.mult(self._x_mono, r)
+        r.aypx(-1.0, self._b_mono)
+        if self.nullspace is not None:
+            self.nullspace.remove(r)
+        return r.norm() / bnorm
+
+    def _flux(self, u_local: np.ndarray, axis: int) -> float:
+        """int u_axis dx of a full local velocity array."""
+        u = u_local[: self.cv.n_owned].reshape(-1, 3)
+        return self.comm.allreduce(float(u[:, axis] @ self.w_u[:, axis]), op=MPI.SUM)
+
+    def _fix_gauge(self) -> None:
+        """Periodic: zero mean velocity and pressure.  Couette "flux": zero net flow rate."""
+        u, p = self._local(self.uh), self._local(self.ph)
+        if self.kind == "periodic":
+            mean = np.array([self._flux(u, k) for k in range(3)]) / self.volume
+            u.reshape(-1, 3)[:] -= mean
+            p -= self.comm.allreduce(float(p[: self.cp.n_owned] @ self.w_p), op=MPI.SUM) / self.volume
+        elif self.net_force == "flux":
+            flux = np.array([self._flux(u, k) for k in self._flux_axes])
+            g = np.linalg.solve(self._flux_matrix, flux)
+            for gl, (ul, pl) in zip(g, self._flux_modes):
+                u -= gl * ul
+                p -= gl * pl
+
+    # ------------------------------------------------------------------ FCM interface
+    def _pairs(self, positions: np.ndarray, radii: np.ndarray):
+        key = (positions.tobytes(), radii.tobytes())
+        if key != self._pairs_key:
+            env = forcing.Envelopes.from_radii(radii, self.truncation)
+            cand = self.quad.touched_cells(positions, env)
+            degree = self.quadrature_degree
+            if degree is None:
+                touched = np.unique(np.concatenate(cand)) if cand else np.zeros(0, dtype=np.int64)
+                h_loc = float(self.quad.max_edge[touched].max()) if touched.size else 0.0
+                h = self.comm.allreduce(h_loc, op=MPI.MAX)
+                degree = automatic_degree(h, float(env.sigma_dipole.min()))
+            self._pairs_cache = (env, self.quad.pairs(positions, env, degree, cand))
+            self._pairs_key = key
+            self._last_quadrature_degree = degree
+        return self._pairs_cache
+
+    def solve(
+        self,
+        positions: np.ndarray,
+        radii: np.ndarray,
+        force: np.ndarray | None,
+        dipole: np.ndarray | None,
+        want_strain: bool = True,
+    ) -> forcing.Moments:
+        """Spread (F, G) of particles at ``positions`` (N,3), solve, filter the disturbance u'.
+
+        Returns V (N,3), Omega (N,3) and E (N,3,3) of u' (eqs 2-13, 2-14, 2-11), summed over
+        processes; the background flow is not included.
+        """
+        positions = np.asarray(positions, dtype=float).reshape(-1, 3)
+        n = positions.shape[0]
+        radii = np.broadcast_to(np.asarray(radii, dtype=float), (n,)).copy()
+        self._check_positions(positions)
+        env, pairs = self._pairs(positions, radii)
+        force = None if force is None else np.asarray(force, dtype=float).reshape(n, 3)
+        dipole = None if dipole is None else np.asarray(dipole, dtype=float).reshape(n, 3, 3)
+        b_blocks, total_local = self.quad.spread(pairs, env, force, dipole, self.n_blocks)
+        net = np.empty(3)
+        self.comm.Allreduce(total_local, net, op=MPI.SUM)
+        self._bu.x.array[:] = b_blocks.reshape(-1)
+        self.cv.apply_transpose(self._bu.vector)
+        b = self._bu.vector.array[: self.cv.n_owned].copy()
+        if self.net_force in ("removed", "balanced"):
+            b -= (self.w_u_red * (net / self.volume)).reshape(-1)
+        self._solve_owned_rhs(b)
+        self._fix_gauge()
+        mom = self.quad.filter(pairs, env, self._local(self.uh).reshape(-1, 3), want_strain=True)
+        return self._allreduce_moments(mom, want_strain)
+
+    def _allreduce_moments(self, mom: forcing.Moments, want_strain: bool) -> forcing.Moments:
+        out = []
+        for arr in (mom.velocity, mom.angular_velocity, mom.strain):
+            tot = np.empty_like(arr)
+            self.comm.Allreduce(np.ascontiguousarray(arr), tot, op=MPI.SUM)
+            out.append(tot)
+        return forcing.Moments(out[0], out[1], out[2] if want_strain else None)
+
+    def _check_positions(self, positions: np.ndarray) -> None:
+        if self.kind == "couette" and np.any((positions[:, 1] < 0) | (positions[:, 1] > self.size[1])):
+            raise ValueError("a particle centre lies outside the Couette gap 0 <= y <= Ly")
+
+    def solve_moving_walls(self, shear_rate: float) -> None:
+        """Solve the particle-free total Couette flow with walls moving at -/+ shear_rate Ly/2.
+
+        The wall data are lifted by a field that is non-zero only on wall dofs, so the
+        interior linear profile u = shear_rate (y - Ly/2) e_x must come out of the solve (P2
+        contains it exactly).  The result becomes the last field (``sample_velocity``).
+        """
+        if self.kind != "couette":
+            raise ValueError("moving walls need kind='couette'")
+        lift = fem.Function(self.Vm)
+        x = self.Vm.tabulate_dof_coordinates()[self.wall_blocks]
+        lift.x.array.reshape(-1, 3)[self.wall_blocks, 0] = shear_rate * (x[:, 1] - 0.5 * self.size[1])
+        v, q = ufl.TestFunction(self.V), ufl.TestFunction(self.Q)
+        mu = fem.Constant(self.msh, PETSc.ScalarType(self.viscosity))
+        # right-hand side -A [lift; 0] of the correction, which vanishes on the walls
+        lu = fem.form(-mu * ufl.inner(ufl.grad(lift), ufl.grad(v)) * ufl.dx)
+        lp = fem.form(q * ufl.div(lift) * ufl.dx)
+        bu = dolfinx_mpc.assemble_vector(lu, self.cv.mpc)
+        bu.ghostUpdate(addv=_ADD, mode=_REVERSE)
+        bp = dolfinx_mpc.assemble_vector(lp, self.cp.mpc)
+        bp.ghostUpdate(addv=_ADD, mode=_REVERSE)
+        self._solve_owned_rhs(bu.array[: self.cv.n_owned].copy(), bp.array[: self.cp.n_owned].copy())
+        self._local(self.uh)[:] += lift.x.array
+
+    # ------------------------------------------------------------------ diagnostics and output
+    def mesh_size(self) -> float:
+        """h: the longest cell edge of the mesh."""
+        h = float(self.quad.max_edge.max()) if self.quad.max_edge.size else 0.0
+        return self.comm.allreduce(h, op=MPI.MAX)
+
+    def report(self) -> dict:
+        """Solver description for results.json."""
+        out = {
+            "backend": "fem",
+            "kind": self.kind,
+            "dofs": int(self.dofs),
+            "degree": self.degree,
+            "elements": f"P{self.degree}-P{self.degree - 1}",
+            "linear": self.linear,
+            "iterations": int(self.stats.iterations),
+            "residual": float(self.stats.residual),
+            "setup_s": float(self.setup_seconds),
+            "solve_s": float(self.stats.seconds),
+            "solves": int(self.solves),
+            "solve_s_total": float(self.solve_seconds),
+            "mesh_size": self.mesh_size(),
+            "quadrature_degree": self._last_quadrature_degree,
+            "net_force": self.net_force,
+            "net_force_convention": _NET_FORCE_TEXT[self.net_force],
+            "processes": self.comm.size,
+        }
+        if self.cells is not None:
+            out["cells"] = list(self.cells)
+        else:
+            out["mesh"] = self.mesh_path
+        return out
+
+    def warnings(self, positions: np.ndarray, radii: np.ndarray) -> list[str]:
+        """Resolution and wall warnings for particles at positions (N,3) with radii (N,).
+
+        Resolution: the longest edge h of the cells within one sigma of a centre must not
+        exceed RESOLUTION_LIMIT * sigma' (see its comment for the measured error).  Couette:
+        the fraction of the monopole envelope's mass inside 0 <= y <= Ly is reported when more
+        than WALL_MASS_LIMIT of it lies beyond a wall (that part is cut off, not spread).
+        """
+        positions = np.asarray(positions, dtype=float).reshape(-1, 3)
+        n = positions.shape[0]
+        radii = np.broadcast_to(np.asarray(radii, dtype=float), (n,))
+        env = forcing.Envelopes.from_radii(radii, self.truncation)
+        out = []
+        for i in range(n):
+            cells = self.quad.candidate_cells(positions[i], float(env.sigma[i]))
+            h_loc = float(self.quad.max_edge[cells].max()) if cells.size else 0.0
+            h = self.comm.allreduce(h_loc, op=MPI.MAX)
+            if h > RESOLUTION_LIMIT * env.sigma_dipole[i]:
+                out.append(f"particle {i}: mesh under-resolves the envelopes: local cell edge h = {h:.3g} > "
+                           f"{RESOLUTION_LIMIT} sigma' = {RESOLUTION_LIMIT * env.sigma_dipole[i]:.3g} "
+                           f"(sigma = {env.sigma[i]:.3g}, h/sigma = {h / env.sigma[i]:.2f})")
+        if self.kind == "couette":
+            ly = self.size[1]
+            for i in range(n):
+                inside = wall_mass_fraction(positions[i, 1], ly, float(env.sigma[i]))
+                if 1.0 - inside > WALL_MASS_LIMIT:
+                    inside_d = wall_mass_fraction(positions[i, 1], ly, float(env.sigma_dipole[i]))
+                    out.append(f"particle {i}: a wall cuts its envelope: {inside:.4f} of the monopole and "
+                               f"{inside_d:.4f} of the dipole envelope mass lie inside the fluid")
+        return out
+
+    def sample_velocity(self, points: np.ndarray) -> np.ndarray:
+        """Last computed velocity field at points (M,3): (M,3); NaN outside the mesh."""
+        points = np.asarray(points, dtype=float).reshape(-1, 3)
+        cell, xi = self.quad.locate(points)
+        found = cell >= 0
+        val = np.zeros((points.shape[0], 3))
+        if np.any(found):
+            val[found] = self.quad.evaluate_at(cell[found], xi[found], self._local(self.uh).reshape(-1, 3))
+        count = found.astype(float)
+        tot, cnt = np.empty_like(val), np.empty_like(count)
+        self.comm.Allreduce(val, tot, op=MPI.SUM)
+        self.comm.Allreduce(count, cnt, op=MPI.SUM)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return tot / cnt[:, None]
+
+    def write_fields(self, path: str | Path) -> None:
+        """Write the last velocity (interpolated to P1) and pressure to an XDMF file for ParaView."""
+        path = Path(path)
+        v1 = fem.FunctionSpace(self.msh, ufl.VectorElement("Lagrange", self.msh.ufl_cell(), 1))
+        u1 = fem.Function(v1, name="velocity")
+        u1.interpolate(self.uh)
+        p = fem.Function(self.Q, name="pressure")
+        p.x.array[:] = self.ph.x.array[: p.x.array.size]
+        with io.XDMFFile(self.comm, str(path), "w") as xdmf:
+            xdmf.write_mesh(self.msh)
+            xdmf.write_function(u1)
+            xdmf.write_function(p)
+
+
+_NET_FORCE_TEXT = {
+    "removed": "periodic: mean force density removed (k = 0), velocity gauge of zero mean fluid velocity",
+    "flux": "couette: uniform mean pressure gradient keeps the net flow rate along x and z zero",
+    "balanced": "couette: mean force density removed (pressure gradient balancing the net force)",
+    "walls": "couette: walls carry the net force (a mean channel flow develops)",
+}
+
+
+def wall_mass_fraction(y: float, ly: float, sigma: float) -> float:
+    """Mass of a Gaussian of width sigma centred at height y that lies in 0 <= y <= ly."""
+    s = np.sqrt(2.0) * sigma
+    return float(0.5 * (erf((ly - y) / s) + erf(y / s)))

@@ -1,0 +1,378 @@
+"""Inertial DPS (fcmfem.dps) against independent truths: the drag ODE integrated by scipy,
+closed-form post-collision trajectories (thesis section 3.3), the exact decay
+T/T0 = exp(-2t/tau_p) (fig 3-6), conservation laws, an O(N^2) event-driven reference, and the
+Enskog/Carnahan-Starling collisional pressure."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from fcmfem import dps, theory
+from fcmfem.particles import CouetteSlab, Particles, PeriodicBox, overlaps, random_positions, wall_violations
+
+
+def _drag_rhs(tau, gamma, yc):
+    def rhs(t, s):
+        x, v = s[:3], s[3:]
+        u = np.array([gamma * (x[1] - yc), 0.0, 0.0])
+        return np.concatenate([v, -(v - u) / tau])
+    return rhs
+
+
+@pytest.mark.parametrize("tau", [0.3, 2.0, 1e7])
+def test_exact_flight_matches_drag_ode(tau):
+    """Closed-form flight against DOP853 on dv/dt = -(v - gamma (y - yc) e_x)/tau (eq 3-39)."""
+    rng = np.random.default_rng(3)
+    gamma, yc = 1.7, 0.4
+    for _ in range(5):
+        s0 = rng.normal(size=6)
+        t = rng.uniform(0.05, 3.0)
+        ref = solve_ivp(_drag_rhs(tau, gamma, yc), (0, t), s0, method="DOP853", rtol=1e-13, atol=1e-13).y[:, -1]
+        inv_tau = 1.0 / tau
+        got = np.array(dps._flight(*s0, t, inv_tau, gamma, yc))
+        # DOP853 at rtol 1e-13 over O(1) times is good to ~1e-11; the closed form to round-off
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-9)
+    # tau = inf is plain free flight, exactly
+    s0 = rng.normal(size=6)
+    got = np.array(dps._flight(*s0, 2.5, 0.0, gamma, yc))
+    np.testing.assert_allclose(got, np.concatenate([s0[:3] + 2.5 * s0[3:], s0[3:]]), rtol=0, atol=1e-14)
+
+
+# ----------------------------------------------------------------------------------------
+# Binary collision in shear (section 3.3)
+# ----------------------------------------------------------------------------------------
+def _reference_binary(St, e, t_end, a=1.0, gamma=1.0, gap0=0.5):
+    """Two spheres on streamlines y = -/+ a/sqrt2 meeting at 45 degrees; scipy + event detection.
+
+    Drag ODE for both (tau = St/gamma), contact |x_B - x_A| = 2a while approaching, rebound from
+    momentum conservation and g'.k = -e g.k.  Returns (collision times, list of dense segments).
+    """
+    tau = St / gamma
+    h = a / math.sqrt(2.0)
+    xa = np.array([math.sqrt(2.0) * a / 2 + gap0 / 2, -h, 0.0])
+    xb = np.array([-math.sqrt(2.0) * a / 2 - gap0 / 2, h, 0.0])
+    state = np.concatenate([xa, [-gamma * h, 0, 0], xb, [gamma * h, 0, 0]])
+
+    def rhs(t, s):
+        out = np.empty(12)
+        for o in (0, 6):
+            x, v = s[o:o + 3], s[o + 3:o + 6]
+            out[o:o + 3] = v
+            out[o + 3:o + 6] = -(v - np.array([gamma * x[1], 0.0, 0.0])) / tau
+        return out
+
+    def contact(t, s):
+        return np.linalg.norm(s[6:9] - s[0:3]) - 2.0 * a
+    contact.terminal = True
+    contact.direction = -1
+
+    t0, times, segments = 0.0, [], []
+    while t0 < t_end:
+        sol = solve_ivp(rhs, (t0, t_end), state, method="DOP853", rtol=1e-12, atol=1e-13,
+                        events=contact, dense_output=True)
+        segments.append((t0, sol.t[-1], sol.sol))
+        if sol.status != 1:
+            break
+        t0 = sol.t_events[0][0]
+        state = sol.y_events[0][0].copy()
+        k = (state[6:9] - state[0:3]) / (2.0 * a)
+        gn = np.dot(state[9:12] - state[3:6], k)
+        state[3:6] += 0.5 * (1 + e) * gn * k
+        state[9:12] -= 0.5 * (1 + e) * gn * k
+        times.append(t0)
+        # step off the contact so the terminal event does not fire again at once
+        sol2 = solve_ivp(rhs, (t0, t0 + 1e-9), state, method="DOP853", rtol=1e-13, atol=1e-14)
+        state = sol2.y[:, -1]
+        segments.append((t0, t0 + 1e-9, None))
+        t0 += 1e-9
+    return times, segments, (xa, xb)
+
+
+def _run_binary(St, e, t_end, dt=0.01, a=1.0, gamma=1.0):
+    L = 60.0 * a
+    c = L / 2
+    box = PeriodicBox(size=[L, L, L], shear_rate=gamma)
+    _, _, (xa, xb) = _reference_binary(St, e, 0.0, a, gamma)
+    pos = np.array([xa, xb]) + c
+    vel = box.background_velocity(pos)
+    cfg = dps.DPSConfig(relaxation_time=St / gamma, restitution=e, dt=dt, record_collisions=True)
+    traj = []
+    res = dps.simulate(box, Particles(pos, [a, a], velocities=vel), cfg, steps=int(round(t_end / dt)),
+                       sample_every=1, on_sample=lambda s, _: traj.append((s.time, s.positions.copy())))
+    return res, traj, c
+
+
+def _dense(segments, t):
+    for t0, t1, f in segments:
+        if f is not None and t0 <= t <= t1:
+            return f(t)
+    raise ValueError(t)
+
+
+@pytest.mark.parametrize("St,e", [(1.0, 1.0), (3.0, 0.8), (0.3, 1.0)])
+def test_binary_collision_in_shear(St, e):
+    """Post-collision trajectories of two spheres in shear against the drag ODE (fig 3-4).
+
+    Below St = 0.44 the pair collides again (thesis section 3.3): St = 0.3 checks the repeated
+    collisions, their times and the trajectories between them.
+    """
+    t_end = 6.0
+    times, segments, _ = _reference_binary(St, e, t_end)
+    res, traj, c = _run_binary(St, e, t_end)
+    log = res.collision_log
+    assert len(log["t"]) == len(times)
+    if St < 0.44:
+        assert len(times) >= 2
+    else:
+        assert len(times) == 1
+    # event times from scipy's root finder on a 1e-12-accurate solution: 1e-8 is ample
+    np.testing.assert_allclose(log["t"], times, rtol=0, atol=1e-8)
+    for t, pos in traj[::10]:
+        ref = _dense(segments, t)
+        np.testing.assert_allclose(pos[0], ref[0:3] + c, rtol=0, atol=1e-8)
+        np.testing.assert_allclose(pos[1], ref[6:9] + c, rtol=0, atol=1e-8)
+    # closed form (derived from the drag ODE) for the upper sphere until a second collision:
+    # y_B = c + a/sqrt2 [1 + (1+e)/2 St (1 - exp(-(t - t_c)/St))]  (thesis eq 3-42 for e = 1)
+    tc = times[0]
+    t_next = times[1] if len(times) > 1 else t_end
+    for t, pos in traj:
+        if tc < t < t_next:
+            yb = c + (1 / math.sqrt(2)) * (1 + 0.5 * (1 + e) * St * (1 - math.exp(-(t - tc) / St)))
+            assert abs(pos[1, 1] - yb) < 1e-10  # exact closed forms on both sides: round-off only
+
+
+def test_multiple_collision_threshold_near_thesis_value():
+    """The second collision disappears between St = 0.40 and 0.48 (thesis: St < 0.44)."""
+    r_low, _, _ = _run_binary(0.40, 1.0, 8.0, dt=0.02)
+    r_high, _, _ = _run_binary(0.48, 1.0, 8.0, dt=0.02)
+    assert len(r_low.collision_log["t"]) >= 2
+    assert len(r_high.collision_log["t"]) == 1
+
+
+# ----------------------------------------------------------------------------------------
+# Many-particle invariants
+# ----------------------------------------------------------------------------------------
+def _gas(n, phi, seed, radii=None, T0=1.0, shear=0.0, L=None):
+    radii = np.ones(n) if radii is None else np.asarray(radii, dtype=float)
+    if L is None:
+        L = (np.sum(4 / 3 * np.pi * radii**3) / phi) ** (1 / 3)
+    box = PeriodicBox(size=[L, L, L], shear_rate=shear)
+    pos = random_positions(box, radii, seed=seed)
+    vel = dps.initial_velocities(box, pos, T0, seed=seed + 1)
+    return box, Particles(pos, radii, velocities=vel)
+
+
+def test_quiescent_decay_is_exp_minus_2t_over_tau():
+    """Elastic spheres in a quiescent fluid: T/T0 = exp(-2t/tau_p) (fig 3-6).
+
+    Exact here: drag scales every velocity by exp(-t/tau_p) between collisions and elastic
+    collisions conserve the kinetic energy and momentum, so T(t) T0^-1 exp(2t/tau_p) = 1.
+    """
+    box, parts = _gas(200, 0.15, seed=4, T0=25.0)
+    tau = 2.0
+    cfg = dps.DPSConfig(relaxation_time=tau, dt=0.01)
+    res = dps.simulate(box, parts, cfg, steps=300, sample_every=10)
+    ts = res.statistics["time_series"]
+    ratio = np.asarray(ts["granular_temperature"]) / ts["granular_temperature"][0]
+    assert res.state.n_collisions > 500  # many collisions must have happened for this to test anything
+    # round-off of ~1e4 collision updates: 1e-10 relative
+    np.testing.assert_allclose(ratio * np.exp(2 * np.asarray(ts["t"]) / tau), 1.0, rtol=1e-10)
+
+
+@pytest.mark.parametrize("bidisperse", [False, True])
+def test_no_drag_elastic_conserves_energy_and_momentum(bidisperse):
+    """tau_p = inf, e = 1: total momentum and kinetic energy are invariants (to round-off)."""
+    n = 150
+    radii = np.where(np.arange(n) % 2, 1.5, 1.0) if bidisperse else np.ones(n)
+    box, parts = _gas(n, 0.2, seed=7, radii=radii)
+    m = radii**3
+    p0 = m @ parts.velocities
+    e0 = 0.5 * np.sum(m * np.sum(parts.velocities**2, axis=1))
+    cfg = dps.DPSConfig(relaxation_time=math.inf, dt=0.02)
+    res = dps.simulate(box, parts, cfg, steps=200, sample_every=50)
+    v = res.state.velocities
+    assert res.state.n_collisions > 500
+    # each collision conserves them exactly in exact arithmetic; ~1e3 updates of O(1) numbers
+    np.testing.assert_allclose(m @ v, p0, rtol=0, atol=1e-11 * np.sum(m))
+    assert abs(0.5 * np.sum(m * np.sum(v**2, axis=1)) / e0 - 1.0) < 1e-12
+    assert not overlaps(box, res.state.positions, radii, tol=1e-9)
+
+
+def test_no_overlap_survives_a_step_in_shear_and_couette():
+    """After every step of dense sheared runs, no pair overlaps and no sphere crosses a wall."""
+    box, parts = _gas(250, 0.25, seed=11, shear=1.0, T0=0.5)
+    cfg = dps.DPSConfig(relaxation_time=5.0)
+    worst = []
+    dps.simulate(box, parts, cfg, steps=150, sample_every=1,
+                 on_sample=lambda s, _: worst.extend(overlaps(PeriodicBox(box.size, 1.0, s.offset), s.positions,
+                                                              parts.radii, tol=1e-9)))
+    assert worst == []
+    slab = CouetteSlab(size=box.size, shear_rate=1.0)
+    pos = random_positions(slab, parts.radii, seed=12)
+    bad = []
+
+    def check(s, _):
+        bad.extend(overlaps(slab, s.positions, parts.radii, tol=1e-9))
+        bad.extend(v for v in wall_violations(slab, s.positions, parts.radii) if v[1] > 1e-9)
+    res = dps.simulate(slab, Particles(pos, parts.radii, velocities=dps.initial_velocities(slab, pos, 0.5, 1)),
+                       dps.DPSConfig(relaxation_time=5.0, restitution=0.9), steps=150, sample_every=1,
+                       on_sample=check)
+    assert bad == []
+    assert res.state.n_wall_collisions > 0
+
+
+def test_cell_list_detection_equals_all_pairs_with_lees_edwards():
+    """The Verlet/cell-list run finds the same collisions (pairs, times) as checking all pairs."""
+    box, parts = _gas(160, 0.15, seed=5, shear=2.0, T0=2.0)
+    logs = []
+    for mode in ("cells", "all"):
+        cfg = dps.DPSConfig(relaxation_time=3.0, dt=0.01, neighbour_search=mode, record_collisions=True, skin=0.3)
+        res = dps.simulate(box, parts, cfg, steps=250, sample_every=50)
+        logs.append((res.collision_log, res.state.positions.copy(), res.timing["rebuilds"]))
+    (a, pa, rebuilds), (b, pb, _) = logs
+    assert rebuilds > 3  # the list was rebuilt, so Lees-Edwards crossings and rebuilds were exercised
+    assert len(a["t"]) > 200
+    np.testing.assert_array_equal(a["i"], b["i"])
+    np.testing.assert_array_equal(a["j"], b["j"])
+    np.testing.assert_array_equal(a["t"], b["t"])
+    np.testing.assert_array_equal(pa, pb)
+
+
+def _reference_quiescent_events(pos, vel, radii, L, tau, t_end):
+    """O(N^2) event-driven hard spheres with drag in a quiescent periodic box (independent code).
+
+    With u = 0 every sphere moves along a straight line, x = x0 + v0 s with the common
+    s = tau (1 - exp(-t/tau)), so contacts are roots of quadratics in s.  Returns [(t, i, j)].
+    """
+    pos, vel = pos.copy(), vel.copy()
+    n = len(radii)
+    images = np.array([[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)], float) * L
+    pi, pj = np.triu_indices(n, 1)
+    sig2 = ((radii[pi] + radii[pj]) ** 2)[:, None]
+    t, events, last = 0.0, [], None
+    while True:
+        r = (pos[pj] - pos[pi])[:, None, :] + images[None, :, :]  # (pairs, images, 3)
+        g = (vel[pj] - vel[pi])[:, None, :]
+        b = np.sum(r * g, axis=2)
+        gg = np.sum(g * g, axis=2)
+        c = np.sum(r * r, axis=2) - sig2
+        disc = b * b - gg * c
+        ok = (b < 0) & (disc >= 0)
+        s = np.where(ok, c / np.where(ok, -b + np.sqrt(np.abs(disc)), 1.0), np.inf)
+        s[(s / tau >= 1.0)] = np.inf
+        if last is not None:
+            s[last] = np.inf
+        p, im = np.unravel_index(np.argmin(s), s.shape)
+        best = (-tau * math.log1p(-s[p, im] / tau) if np.isfinite(s[p, im]) else math.inf, pi[p], pj[p], images[im])
+        if t + best[0] > t_end:
+            break
+        dt, i, j, shift = best
+        s = tau * (1 - math.exp(-dt / tau))
+        pos += vel * s
+        vel *= math.exp(-dt / tau)
+        t += dt
+        k = pos[j] - pos[i] + shift
+        k /= np.linalg.norm(k)
+        gn = (vel[j] - vel[i]) @ k
+        vel[i] += gn * k
+        vel[j] -= gn * k
+        events.append((t, i, j))
+        last = p
+    return events
+
+
+def test_detection_equals_brute_force_event_driven_reference():
+    """Collision sequence (count, pairs, times) against an independent O(N^2) event-driven code."""
+    box, parts = _gas(40, 0.2, seed=9, T0=1.0)
+    tau, t_end = 1.5, 1.2
+    cfg = dps.DPSConfig(relaxation_time=tau, dt=0.1, record_collisions=True)
+    res = dps.simulate(box, parts, cfg, steps=int(round(t_end / 0.1)), sample_every=100)
+    ref = _reference_quiescent_events(parts.positions, parts.velocities, parts.radii, box.size[0], tau, t_end)
+    log = res.collision_log
+    assert len(ref) > 30
+    assert len(log["t"]) == len(ref)
+    assert list(zip(log["i"].tolist(), log["j"].tolist())) == [(min(i, j), max(i, j)) for _, i, j in ref]
+    # both solve exact contact equations; round-off grows through the chain of collisions
+    np.testing.assert_allclose(log["t"], [t for t, _, _ in ref], rtol=0, atol=1e-9)
+
+
+def test_resume_reproduces_the_uninterrupted_trajectory(tmp_path):
+    """A state saved to npz and reloaded continues bitwise like an uninterrupted run."""
+    box, parts = _gas(120, 0.15, seed=2, shear=1.0, T0=1.0)
+    cfg = dps.DPSConfig(relaxation_time=4.0)
+    full = dps.simulate(box, parts, cfg, steps=120, sample_every=10)
+    half = dps.simulate(box, parts, cfg, steps=60, sample_every=10)
+    half.state.save(tmp_path / "ck.npz")
+    again = dps.simulate(box, parts, cfg, steps=120, sample_every=10, state=dps.DPSState.load(tmp_path / "ck.npz"))
+    np.testing.assert_array_equal(again.state.positions, full.state.positions)
+    np.testing.assert_array_equal(again.state.velocities, full.state.velocities)
+    assert again.state.n_collisions == full.state.n_collisions > 0
+    np.testing.assert_array_equal(again.statistics["T"], full.statistics["T"])
+    np.testing.assert_array_equal(again.statistics["collisional_stress"], full.statistics["collisional_stress"])
+
+
+def test_wall_bounce_with_restitution():
+    """One sphere between Couette walls, no drag: bounces at the analytic times, v_y -> -e v_y."""
+    slab = CouetteSlab(size=[10.0, 10.0, 10.0], shear_rate=1.0)
+    e = 0.7
+    cfg = dps.DPSConfig(relaxation_time=math.inf, restitution=1.0, wall_restitution=e, dt=0.05,
+                        record_collisions=True)
+    p = Particles([[5.0, 5.0, 5.0]], [1.0], velocities=[[0.3, 2.0, 0.0]])
+    res = dps.simulate(slab, p, cfg, steps=200, sample_every=200)
+    # flights of 4 (to the upper wall), then 8/(2e), 8/(2e^2)... at speeds 2, 2e, 2e^2
+    t_expected = np.cumsum([2.0] + [8.0 / (2.0 * e**k) for k in range(1, 4)])
+    t_expected = t_expected[t_expected <= 10.0]
+    np.testing.assert_allclose(res.collision_log["t"], t_expected, rtol=0, atol=1e-12)
+    assert list(res.collision_log["j"]) == [-2, -1, -2][: len(t_expected)]
+    # frictionless walls keep the tangential velocity (round-off of the slip form v_x = u + w)
+    assert abs(res.state.velocities[0, 0] - 0.3) < 1e-12
+
+
+def test_collisional_pressure_matches_enskog_carnahan_starling():
+    """Equilibrium elastic gas (no drag, no shear): theta_ii/3 = rho_p phi T 4 phi g0 (eq 3-57/3-61, e=1).
+
+    g0 is Carnahan-Starling (corrected eq 3-47); collision frequency 1/tau_c of eq 3-43.
+    """
+    phi = 0.2
+    box, parts = _gas(400, phi, seed=21, T0=1.0)
+    a = 1.0
+    tau_c = theory.collision_time(1.0, phi, a)
+    cfg = dps.DPSConfig(relaxation_time=math.inf, dt=tau_c / 10, warmup=5 * tau_c)
+    res = dps.simulate(box, parts, cfg, steps=10 * 45, sample_every=10)
+    st = res.statistics
+    T = st["granular_temperature"]
+    g0 = theory.g0_carnahan_starling(phi)
+    p_coll = np.trace(st["collisional_stress"]) / 3.0
+    rho_phi = phi * cfg.particle_density
+    # ~16000 collisions (1% noise) and the CS g0 (1% at phi = 0.2): 5%
+    assert p_coll / (rho_phi * T * 4 * phi * g0) == pytest.approx(1.0, rel=0.05)
+    # Enskog collision time tau_c = a sqrt(pi)/(12 phi g0 sqrt(T)), same accuracy
+    assert st["collision_time"] == pytest.approx(theory.collision_time(T, phi, a), rel=0.05)
+    # the kinetic stress of an equilibrium gas is isotropic, rho_p phi T delta_ij (eq 3-30)
+    np.testing.assert_allclose(st["kinetic_stress"], rho_phi * T * np.eye(3), atol=0.05 * rho_phi * T)
+
+
+def test_config_from_parameters_validates():
+    cfg = dps.config_from_parameters(2.0, stokes_number=5.0)
+    assert cfg.relaxation_time == 2.5
+    assert dps.config_from_parameters(0.0, relaxation_time=1.5).relaxation_time == 1.5
+    with pytest.raises(ValueError, match="exactly one"):
+        dps.config_from_parameters(1.0)
+    with pytest.raises(ValueError, match="exactly one"):
+        dps.config_from_parameters(1.0, stokes_number=1.0, relaxation_time=1.0)
+    with pytest.raises(ValueError, match="nonzero shear_rate"):
+        dps.config_from_parameters(0.0, stokes_number=1.0)
+    with pytest.raises(ValueError, match="restitution"):
+        dps.config_from_parameters(1.0, stokes_number=1.0, restitution=1.5)
+    with pytest.raises(ValueError, match="dt"):
+        dps.config_from_parameters(1.0, stokes_number=1.0, dt=-1.0)
+
+
+def test_self_diffusivity_detects_diffusive_regime():
+    t = np.linspace(0.1, 10, 50)
+    assert dps.self_diffusivity(t, 2 * 0.7 * t) == pytest.approx(0.7)
+    assert dps.self_diffusivity(t, 3.0 * t**2) is None  # ballistic

@@ -1,0 +1,207 @@
+"""FCM physics on the FE backend against independent truth.
+
+Truth used here:
+* exact periodic FCM moments and fields by direct Fourier sums (tests/fourier_fcm.py);
+* the Gaussian-regularised Oseen tensor, eq 2-8, and its dipole derivative (tests/fcm_analytic.py);
+* the rigid sphere in a pure strain, eq 2-24, and the stresslet (20/3) pi mu a^3 E;
+* Hasimoto's periodic drag, V 6 pi mu a / F = 1 - 2.837 a/L + O((a/L)^3).
+
+Meshes are small (6^3 to 10^3 cubes, 7k to 30k dofs); each backend is built once per module.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("dolfinx")
+pytest.importorskip("dolfinx_mpc")
+
+import fcm_analytic as fa  # noqa: E402
+import fourier_fcm as ff  # noqa: E402
+
+from fcmfem import forcing  # noqa: E402
+from fcmfem.mobility import ShearFlow, solve_mobility  # noqa: E402
+from fcmfem.stokes import FEMBackend  # noqa: E402
+
+L = 2 * np.pi
+MU = 1.0
+HASIMOTO = -2.8373
+CENTRE = np.array([[L / 2 + 0.3, L / 2 + 0.1, L / 2 - 0.2]])  # off the mesh's symmetry points
+UNIT_F = np.array([[1.0, 0.0, 0.0]])
+UNIT_T = np.array([[0.0, 0.0, 1.0]])
+
+_BACKENDS: dict = {}
+
+
+def periodic(n: int) -> FEMBackend:
+    """Periodic box of side 2 pi with n^3 cubes (cached for the module)."""
+    if n not in _BACKENDS:
+        _BACKENDS[n] = FEMBackend("periodic", [L, L, L], MU, cells=(n, n, n), rtol=1e-9)
+    return _BACKENDS[n]
+
+
+@pytest.fixture(scope="module")
+def refinement():
+    """V and Omega of one sphere (a = 1) on 6^3, 8^3, 10^3 meshes, and the exact values."""
+    radii = np.array([1.0])
+    exact_v = ff.moments([L] * 3, MU, CENTRE, radii, UNIT_F, None).velocity
+    exact_o = ff.moments([L] * 3, MU, CENTRE, radii, None, forcing.dipole_tensor(UNIT_T, None, 1)).angular_velocity
+    rows = []
+    for n in (6, 8, 10):
+        be = periodic(n)
+        v = be.solve(CENTRE, radii, UNIT_F, None).velocity
+        o = be.solve(CENTRE, radii, None, forcing.dipole_tensor(UNIT_T, None, 1)).angular_velocity
+        rows.append((be.mesh_size(), v, o))
+    return rows, exact_v, exact_o
+
+
+def fitted_rate(h: np.ndarray, err: np.ndarray) -> float:
+    """Slope of log(err) against log(h) by least squares."""
+    return float(np.polyfit(np.log(h), np.log(err), 1)[0])
+
+
+def test_velocities_converge_to_exact_periodic_fcm(refinement):
+    rows, exact_v, exact_o = refinement
+    h = np.array([r[0] for r in rows])
+    ev = np.array([np.abs(r[1] - exact_v).max() for r in rows]) / np.abs(exact_v).max()
+    eo = np.array([np.abs(r[2] - exact_o).max() for r in rows]) / np.abs(exact_o).max()
+    # P2 velocity errors are O(h^3) in L2 and the filtered moments are L2 functionals of u;
+    # measured rates 3.5 (V) and 3.0 (Omega) on 6..10: assert at least 2.5
+    assert fitted_rate(h, ev) > 2.5, ev
+    assert fitted_rate(h, eo) > 2.5, eo
+    # finest mesh (10^3, h/sigma' = 2.4): measured 1.7e-3 and 2.0e-2
+    assert ev[-1] < 3e-3 and eo[-1] < 3e-2
+
+
+def test_single_sphere_drag_recovers_stokes_and_hasimoto():
+    """V 6 pi mu a / F over a/L, fitted: the intercept is Stokes drag, the slope Hasimoto's.
+
+    The cubic coefficient c3 is taken from the exact periodic FCM sums (fitted over a/L in
+    0.04..0.2), so that only the intercept and the slope are fitted to the FE values.
+    """
+    xs = np.linspace(0.04, 0.2, 9)
+    truth = np.array([ff.moments([1.0 / x] * 3, MU, np.full((1, 3), 0.5 / x), np.array([1.0]),
+                                 UNIT_F, None).velocity[0, 0] for x in xs]) * 6 * np.pi * MU
+    c3, c2, c1, c0 = np.polyfit(xs, truth, 3)
+    # the exact sums themselves start at 1 with Hasimoto's slope (fit over 9 points)
+    assert c0 == pytest.approx(1.0, abs=2e-3) and c1 == pytest.approx(HASIMOTO, rel=2e-2)
+
+    be = periodic(10)
+    radii = (0.8, 1.0, 1.25)
+    x = np.array(radii) / L
+    y = np.array([be.solve(CENTRE, np.array([a]), UNIT_F, None).velocity[0, 0] * 6 * np.pi * MU * a
+                  for a in radii])
+    b1, b0 = np.polyfit(x, y - c3 * x**3 - c2 * x**2, 1)
+    # mesh errors 0.4%..0.1% over this range (finer relative to larger spheres) shift the
+    # intercept by < 0.5% and the slope by < 0.1
+    assert b0 == pytest.approx(1.0, abs=1e-2)
+    assert b1 == pytest.approx(HASIMOTO, abs=0.1)
+
+
+def test_single_sphere_rotation(refinement):
+    """Omega 8 pi mu a^3 / T -> 1 as a/L -> 0, and the FE value follows the exact periodic one."""
+    xs = np.linspace(0.04, 0.2, 9)
+    dip = forcing.dipole_tensor(UNIT_T, None, 1)
+    truth = np.array([ff.moments([1.0 / x] * 3, MU, np.full((1, 3), 0.5 / x), np.array([1.0]), None, dip)
+                      .angular_velocity[0, 2] for x in xs]) * 8 * np.pi * MU
+    c3, _, _, c0 = np.polyfit(xs, truth, 3)
+    # Lomholt & Maxey's sigma' gives exactly T/(8 pi mu a^3) in an unbounded fluid
+    assert c0 == pytest.approx(1.0, abs=1e-3)
+    rows, _, exact_o = refinement
+    fe = rows[-1][2][0, 2] * 8 * np.pi * MU
+    # periodic images reduce the rotation by about (a/L)^3 * 4.2 = 1.7% at a/L = 1/(2 pi);
+    # the 10^3 mesh is within 2% of the exact periodic value (previous test)
+    assert fe == pytest.approx(exact_o[0, 2] * 8 * np.pi * MU, rel=2.5e-2)
+    assert fe == pytest.approx(1.0, abs=5e-2)
+
+
+def test_oseen_field_near_the_sphere(refinement):
+    """The sampled FE field of a unit force vs eq 2-8 plus the periodic image correction.
+
+    The image correction c(x) = u_periodic(x) - O(x, sigma) F is computed from the exact
+    Fourier sums; near the sphere it is a nearly uniform backflow close to Hasimoto's
+    -2.837 F / (6 pi mu L) (checked below), so the FE field is eq 2-8 shifted by it.
+    """
+    be = periodic(10)
+    radii = np.array([1.0])
+    be.solve(CENTRE, radii, UNIT_F, None)
+    rng = np.random.default_rng(4)
+    dirs = rng.normal(size=(12, 3))
+    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+    r = np.linspace(0.5, 2.0, 12)
+    x = dirs * r[:, None]
+    oseen = np.einsum("mij,j->mi", fa.gaussian_oseen(x, float(forcing.monopole_sigma(1.0)), MU), UNIT_F[0])
+    periodic_exact = ff.field([L] * 3, MU, CENTRE, radii, CENTRE + x, UNIT_F, None)
+    image = periodic_exact - oseen
+    fe = be.sample_velocity(CENTRE + x)
+    scale = np.abs(oseen).max()
+    # mesh error of the pointwise P2 field on 10^3 cells: measured below 1% of the peak
+    np.testing.assert_allclose(fe, oseen + image, atol=2e-2 * scale)
+    # the image correction within 2a is the Hasimoto backflow to within its O(r^2/L^3) variation
+    hasimoto = HASIMOTO / (6 * np.pi * MU * L)
+    assert np.abs(image[:, 0] - hasimoto).max() < 0.3 * abs(hasimoto)
+    assert np.abs(image[:, 1:]).max() < 0.3 * abs(hasimoto)
+
+
+def exact_rigid_stresslet(size, centre, a, strain):
+    """Stresslet making the exact periodic filtered strain vanish: (3,3)."""
+    basis = forcing.TRACELESS_BASIS
+    cols = [forcing.to_traceless5(ff.moments(size, MU, centre, np.array([a]), None, b[None]).strain)[0]
+            for b in basis]
+    c = np.linalg.solve(np.array(cols).T, -forcing.to_traceless5(strain[None])[0])
+    return forcing.from_traceless5(c[None])[0]
+
+
+def test_shear_stresslet_and_disturbance():
+    """A free sphere in simple shear: S = (20/3) pi mu a^3 E and the disturbance of eq 2-24."""
+    be = periodic(8)
+    rate, a = 1.0, 1.0
+    shear = ShearFlow(rate=rate, y0=CENTRE[0, 1])
+    res = solve_mobility(be, CENTRE, np.array([a]), background=shear, dipole="stresslet", rtol=1e-7)
+    strain = np.zeros((3, 3))
+    strain[0, 1] = strain[1, 0] = 0.5 * rate
+    s_exact = exact_rigid_stresslet([L] * 3, CENTRE, a, strain)
+    s_unbounded = 20.0 / 3.0 * np.pi * MU * a**3 * strain
+    # exact periodic FCM vs the unbounded rigid sphere: the lattice raises S by ~5% at a/L = 0.16
+    assert s_exact[0, 1] == pytest.approx(s_unbounded[0, 1], rel=0.08)
+    # FE on 8^3 (h/sigma' = 3) vs the exact periodic stresslet: filtered gradients, ~2% mesh error
+    np.testing.assert_allclose(res.stresslet, s_exact[None], atol=3e-2 * s_exact[0, 1])
+    # free sphere: it translates with the local fluid and rotates at -rate/2
+    np.testing.assert_allclose(res.velocity, 0.0, atol=2e-3 * rate * a)
+    assert res.angular_velocity[0, 2] == pytest.approx(-0.5 * rate, abs=2e-2 * rate)
+
+    # disturbance along the extensional axis beyond 1.25 a: eq 2-24 plus the periodic images
+    # (exact periodic FCM field minus the free-space FCM field of the same stresslet)
+    dist = np.linspace(1.25, 2.5, 6)
+    x = np.outer(dist, np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0))
+    be.solve(CENTRE, np.array([a]), None, res.stresslet)
+    fe = be.sample_velocity(CENTRE + x)
+    sd = float(forcing.dipole_sigma(a))
+    image = (ff.field([L] * 3, MU, CENTRE, np.array([a]), CENTRE + x, None, s_exact[None])
+             - fa.fcm_stresslet_field(x, s_exact, sd, MU))
+    analytic = fa.rigid_sphere_strain_disturbance(x, strain, a)
+    # FCM reproduces eq 2-24 to 1% beyond 1.25 a in an unbounded fluid (fig 2-3b); with the
+    # FE mesh error of the sampled field this stays within 6% of the local magnitude
+    err = np.linalg.norm(fe - (analytic + image), axis=1) / np.linalg.norm(analytic, axis=1)
+    assert err.max() < 6e-2, err
+
+
+def test_free_sphere_at_mid_gap_of_couette():
+    """A free rigid sphere at the centre of a Couette cell moves with the fluid (V = 0).
+
+    The structured mesh and the domain are invariant under inversion through the centre,
+    which maps the Couette problem onto itself with u -> -u: V = 0 to solver tolerance.  The
+    rotation is -rate/2 up to the wall images of the stresslet (O((a/d)^3) with d = 3a).
+    """
+    size = np.array([6.0, 6.0, 6.0])
+    be = FEMBackend("couette", size, MU, cells=(6, 6, 6), rtol=1e-10)
+    rate = 2.0
+    centre = 0.5 * size[None]
+    res = solve_mobility(be, centre, np.array([1.0]), background=ShearFlow(rate, 0.5 * size[1]),
+                         dipole="stresslet", rtol=1e-8)
+    # MINRES at rtol 1e-10, rigidity at 1e-8: V vanishes to that level (times rate a)
+    np.testing.assert_allclose(res.velocity, 0.0, atol=1e-7 * rate)
+    assert res.angular_velocity[0, 2] == pytest.approx(-0.5 * rate, rel=3e-2)
+    assert be.warnings(centre, np.array([1.0])) == [] or all("under-resolves" in w for w in be.warnings(
+        centre, np.array([1.0])))

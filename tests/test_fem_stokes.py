@@ -1,0 +1,189 @@
+"""FE Stokes backend mechanics: quadrature, adjointness, constraints, gauges, conventions.
+
+Physics against analytic truth is in test_fem_fcm.py; these tests check the pieces that must
+be exact (to rounding or to the linear-solver tolerance) on tiny meshes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("dolfinx")
+pytest.importorskip("dolfinx_mpc")
+
+from dolfinx import fem  # noqa: E402
+
+from fcmfem import forcing  # noqa: E402
+from fcmfem.mobility import mobility_matrix  # noqa: E402
+from fcmfem.stokes import FEMBackend, wall_mass_fraction  # noqa: E402
+
+L = 2 * np.pi
+
+
+@pytest.fixture(scope="module")
+def periodic_lu():
+    """Periodic 5^3 box solved by a reused MUMPS factorisation (4.2k dofs)."""
+    return FEMBackend("periodic", [L, L, L], 1.3, cells=(5, 5, 5), linear="lu")
+
+
+@pytest.fixture(scope="module")
+def periodic_iterative():
+    return FEMBackend("periodic", [L, L, L], 1.3, cells=(5, 5, 5), linear="fieldsplit", rtol=1e-11)
+
+
+@pytest.fixture(scope="module")
+def couette_iterative():
+    return FEMBackend("couette", [6.0, 4.0, 6.0], 0.7, cells=(5, 4, 5), linear="fieldsplit", rtol=1e-11)
+
+
+def test_basis_tabulation_matches_dolfinx(periodic_iterative):
+    """Our reference tabulation on each cell reproduces DOLFINx's P2 interpolant exactly."""
+    be = periodic_iterative
+    f = fem.Function(be.V)
+
+    def quadratic(x):
+        return np.stack([1 + x[0] * x[1], x[2] ** 2 - x[0], 0.5 * x[1] * x[2] + x[1]])
+
+    f.interpolate(quadratic)
+    rng = np.random.default_rng(1)
+    # stay off the periodic faces: the interpolant of a non-periodic field is not periodic
+    pts = 0.1 + (L - 0.2) * rng.random((40, 3))
+    cell, xi = be.quad.locate(pts)
+    assert np.all(cell >= 0)
+    u = be.quad.evaluate_at(cell, xi, f.x.array.reshape(-1, 3))
+    # P2 contains the quadratic: only rounding separates the two
+    np.testing.assert_allclose(u, quadratic(pts.T).T, atol=1e-12)
+
+
+def test_spreading_and_filtering_are_adjoint(periodic_iterative):
+    """sum_i b_i.u_i = F.V + T.Omega - S:E for any discrete u (forcing.py docstring)."""
+    be = periodic_iterative
+    rng = np.random.default_rng(2)
+    pos = np.array([[0.2, 3.0, 3.1], [4.0, 6.1, 2.0]])  # both envelopes cross faces
+    radii = np.array([1.0, 0.8])
+    force = rng.normal(size=(2, 3))
+    torque = rng.normal(size=(2, 3))
+    s = rng.normal(size=(2, 3, 3))
+    s = 0.5 * (s + np.swapaxes(s, 1, 2))
+    s -= np.trace(s, axis1=1, axis2=2)[:, None, None] * np.eye(3) / 3
+    env, pairs = be._pairs(pos, radii)
+    b, _ = be.quad.spread(pairs, env, force, forcing.dipole_tensor(torque, s, 2), be.n_blocks)
+    u = rng.normal(size=(be.n_blocks, 3))
+    mom = be.quad.filter(pairs, env, u, want_strain=True)
+    lhs = np.sum(b * u)
+    rhs = np.sum(force * mom.velocity) + np.sum(torque * mom.angular_velocity) - np.sum(s * mom.strain)
+    # the same points and weights on both sides: equality up to summation rounding
+    assert lhs == pytest.approx(rhs, rel=1e-11)
+
+
+def test_nullspace_and_zero_mean_gauge(periodic_iterative):
+    be = periodic_iterative
+    assert be.nullspace.test(be.A)
+    be.solve(np.array([[1.0, 2.0, 3.0]]), np.array([1.0]), np.array([[1.0, -0.5, 0.2]]), None)
+    mean = [be._flux(be._local(be.uh), k) / be.volume for k in range(3)]
+    # gauge fixed by subtracting the computed mean: zero to rounding
+    np.testing.assert_allclose(mean, 0.0, atol=1e-14)
+    assert be.report()["residual"] < 1e-10
+
+
+def test_lu_and_fieldsplit_agree(periodic_lu, periodic_iterative):
+    """The pinned-gauge factorisation and the nullspace MINRES give the same mobility."""
+    pos = np.array([[1.0, 2.0, 3.0], [5.9, 0.4, 3.5]])
+    radii = np.array([1.0, 0.9])
+    force = np.array([[1.0, 0.0, 0.3], [0.0, -1.0, 0.5]])
+    dip = forcing.dipole_tensor(np.array([[0.0, 0.0, 1.0], [0.4, 0.0, 0.0]]), None, 2)
+    a = periodic_lu.solve(pos, radii, force, dip)
+    b = periodic_iterative.solve(pos, radii, force, dip)
+    # the iterative solve stops at rtol 1e-11; LU is exact to rounding
+    np.testing.assert_allclose(a.velocity, b.velocity, atol=1e-8 * np.abs(a.velocity).max())
+    np.testing.assert_allclose(a.angular_velocity, b.angular_velocity, atol=1e-8 * np.abs(a.angular_velocity).max())
+
+
+def test_periodic_images_wrap(periodic_lu):
+    """A particle shifted by a whole number of cells, across a periodic face, moves the same.
+
+    The structured mesh is invariant under shifts by one cell edge, so the two scenes are the
+    same discrete problem; one envelope lies inside the box, the shifted one is cut by the
+    faces x = 0 and y = 0 and must be wrapped through them.
+    """
+    be = periodic_lu
+    dx = L / 5
+    radii = np.array([1.0])
+    force = np.array([[0.3, 1.0, -0.2]])
+    dip = forcing.dipole_tensor(np.array([[0.0, 1.0, 0.5]]), None, 1)
+    a = be.solve(np.array([[2.6, 2.7, 3.0]]), radii, force, dip)
+    b = be.solve(np.array([[2.6 - 2 * dx, 2.7 - 2 * dx, 3.0]]), radii, force, dip)
+    np.testing.assert_allclose(a.velocity, b.velocity, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(a.angular_velocity, b.angular_velocity, rtol=1e-9, atol=1e-12)
+
+
+def test_periodic_mobility_is_symmetric(periodic_lu):
+    pos = np.array([[1.0, 1.2, 3.0], [4.1, 5.8, 2.2]])
+    m = mobility_matrix(periodic_lu, pos, np.array([1.0, 0.8]))
+    # spreading and filtering are exact adjoints and the factorisation is exact to rounding
+    np.testing.assert_allclose(m, m.T, atol=1e-10 * np.abs(m).max())
+    assert np.all(np.linalg.eigvalsh(0.5 * (m + m.T)) > 0)  # dissipation is positive
+
+
+def test_couette_mobility_is_symmetric_under_zero_flux(couette_iterative):
+    pos = np.array([[1.5, 1.6, 3.0], [4.0, 2.5, 5.5]])
+    m = mobility_matrix(couette_iterative, pos, np.array([0.8, 0.7]))
+    # MINRES at rtol 1e-11: asymmetry at the level of the solver tolerance
+    np.testing.assert_allclose(m, m.T, atol=1e-8 * np.abs(m).max())
+    assert np.all(np.linalg.eigvalsh(0.5 * (m + m.T)) > 0)
+
+
+def test_couette_zero_flux_convention(couette_iterative):
+    be = couette_iterative
+    be.solve(np.array([[3.0, 2.0, 3.0]]), np.array([0.8]), np.array([[1.0, 0.0, 1.0]]), None)
+    flux = [be._flux(be._local(be.uh), k) for k in range(3)]
+    # the multiplier solve makes the x and z fluxes vanish to rounding; the y flux of a
+    # div-free field between walls is zero by the weak incompressibility against q = y
+    np.testing.assert_allclose(flux, 0.0, atol=1e-9)
+    assert be.report()["net_force"] == "flux"
+
+
+def test_couette_linear_profile_is_exact(couette_iterative):
+    """Moving walls and no particle: P2 contains the linear profile, which must come back."""
+    be = couette_iterative
+    rate = 0.7
+    be.solve_moving_walls(rate)
+    rng = np.random.default_rng(3)
+    pts = rng.random((30, 3)) * be.size
+    u = be.sample_velocity(pts)
+    expected = np.zeros_like(pts)
+    expected[:, 0] = rate * (pts[:, 1] - 0.5 * be.size[1])
+    # exact up to the MINRES tolerance (rtol 1e-11 on the lifted system)
+    np.testing.assert_allclose(u, expected, atol=1e-8 * rate * be.size[1])
+
+
+def test_couette_without_particle_forcing_has_no_disturbance(couette_iterative):
+    be = couette_iterative
+    m = be.solve(np.array([[3.0, 2.0, 3.0]]), np.array([0.8]), np.zeros((1, 3)), None)
+    assert np.all(m.velocity == 0.0) and np.all(m.angular_velocity == 0.0)
+    assert np.all(be.sample_velocity(np.array([[1.0, 1.0, 1.0], [5.0, 3.0, 2.0]])) == 0.0)
+
+
+def test_warnings_resolution_and_walls(couette_iterative):
+    be = couette_iterative
+    # h = 2.0 on this mesh: a = 0.3 has sigma' = 0.14, far below the mesh
+    w = be.warnings(np.array([[3.0, 2.0, 3.0]]), np.array([0.3]))
+    assert any("under-resolves" in s for s in w)
+    w = be.warnings(np.array([[3.0, 0.5, 3.0]]), np.array([1.0]))
+    frac = wall_mass_fraction(0.5, 4.0, float(forcing.monopole_sigma(1.0)))
+    assert any("wall cuts" in s and f"{frac:.4f}" in s for s in w)
+    assert 0.75 < frac < 0.85  # half-width 0.5 a from the wall: erf(0.5/(sqrt 2 sigma)) ~ 0.8
+
+
+def test_report_and_fields(periodic_iterative, tmp_path):
+    be = periodic_iterative
+    be.solve(np.array([[1.0, 2.0, 3.0]]), np.array([1.0]), np.array([[1.0, 0.0, 0.0]]), None)
+    rep = be.report()
+    for key in ("backend", "kind", "cells", "dofs", "degree", "linear", "iterations", "residual",
+                "setup_s", "solve_s", "net_force_convention"):
+        assert key in rep
+    assert rep["backend"] == "fem" and rep["dofs"] == 3 * 11**3 + 6**3  # unconstrained P2 nodes x 3 + P1 nodes
+    be.write_fields(tmp_path / "fields.xdmf")
+    assert (tmp_path / "fields.xdmf").stat().st_size > 0 and (tmp_path / "fields.h5").stat().st_size > 0
+    assert be.mesh_size() == pytest.approx(np.sqrt(3) * L / 5)
