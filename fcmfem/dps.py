@@ -94,9 +94,11 @@ class DPSConfig:
     relaxation_time:  tau_p of the drag (eq 3-4); math.inf for no drag (granular gas)
     restitution:      normal restitution e of particle-particle collisions, 0 < e <= 1 (eq 3-40)
     wall_restitution: restitution of particle-wall collisions (Couette); None means ``restitution``
-    dt:               time step; None chooses min(tau_p, tau_c)/steps_per_time_scale (section 3.4)
-    steps_per_time_scale: the divisor of that rule (the thesis uses 50); the flights are exact, so
-                      dt only sets the sampling interval and how often the neighbour list is checked
+    dt:               time step; None chooses min(tau_p, tau_c, 1/gamma)/steps_per_time_scale (section 3.4)
+    steps_per_time_scale: the divisor of that rule.  The thesis needs 50 for its Adams-Bashforth
+                      flights and retroactive detection; here flights and contacts are exact, so
+                      dt only sets the sampling interval and the neighbour-list cadence, and 10
+                      is cheaper (benchmarks/bench_dps.py)
     particle_density: rho_p, sets the masses (4/3) pi a^3 rho_p that weigh the stresses
     warmup:           time before statistics start to accumulate (the time series starts at once)
     skin:             Verlet-list skin in units of the largest radius
@@ -108,7 +110,7 @@ class DPSConfig:
     restitution: float = 1.0
     wall_restitution: float | None = None
     dt: float | None = None
-    steps_per_time_scale: float = 50.0
+    steps_per_time_scale: float = 10.0
     particle_density: float = 1.0
     warmup: float = 0.0
     skin: float = 1.0
@@ -915,11 +917,13 @@ class _PairList:
         """Upper bound on how far any pair can have moved relative to the other since the build.
 
         |r(t) - r(t1)| <= path_i + path_j + |gamma| R (t - t1) while |r| <= R = cutoff (the
-        relative velocity is the peculiar-velocity difference plus gamma r_y e_x).
+        relative velocity is the peculiar-velocity difference plus gamma r_y e_x); path_i + path_j
+        is bounded by the two largest peculiar path lengths.
         """
         if self.covers_all:
             return 0.0
-        return 2.0 * float(self.path.max()) + abs(self.domain.shear_rate) * self.cutoff * (time - self.t_build)
+        two = np.partition(self.path, -2)[-2:] if self.path.size > 1 else np.append(self.path, 0.0)
+        return float(two.sum()) + abs(self.domain.shear_rate) * self.cutoff * (time - self.t_build)
 
     def still_valid(self, time: float, skin: float) -> bool:
         """True if no pair outside the list at build time can have reached contact by ``time``."""

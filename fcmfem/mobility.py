@@ -157,7 +157,10 @@ def solve_mobility(
     if want_rigid:
         e0 = bg.strain + m0.strain
         rhs = to_traceless5(e0)
-        if np.any(rhs != 0.0):
+        # a strain below rtol of the scene's own strain scale (shear rate, or velocity over
+        # radius) is round-off, e.g. the self-strain of an isolated sphere: nothing to iterate
+        scale = max(abs(background.rate), float(np.max(np.abs(m0.velocity)) / np.min(radii)) if n else 0.0)
+        if np.linalg.norm(rhs) > rtol * scale * np.sqrt(n):
             c0 = None if initial_stresslet is None else to_traceless5(initial_stresslet)
             c, iterations, residual, nsolve = _rigidity_cg(backend, positions, radii, rhs, c0, rtol, maxiter)
             solves += nsolve

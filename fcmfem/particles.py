@@ -810,62 +810,68 @@ def _relax_kernel(pos, r, ylo, yhi, tol, max_sweeps, skin, lx, ly, lz, offset, p
 
 
 @numba.njit(cache=True)
-def _verlet_csr(pos, cutoff, lx, ly, lz, offset, periodic_y, nx, ny, nz):
-    """Symmetric neighbour lists within cutoff as CSR arrays (start (N+1,), partners)."""
-    npart = pos.shape[0]
-    pi, pj, _ = _pairs_kernel(pos, pos, cutoff, lx, ly, lz, offset, periodic_y, nx, ny, nz)
-    start = np.zeros(npart + 1, dtype=np.int64)
-    for k in range(pi.size):
-        start[pi[k] + 1] += 1
-        start[pj[k] + 1] += 1
-    start = np.cumsum(start)
-    fill = start[:-1].copy()
-    partners = np.empty(2 * pi.size, dtype=np.int64)
-    for k in range(pi.size):
-        partners[fill[pi[k]]] = pj[k]
-        fill[pi[k]] += 1
-        partners[fill[pj[k]]] = pi[k]
-        fill[pj[k]] += 1
-    return start, partners
-
-
-@numba.njit(cache=True)
-def _hard_sphere_mc(pos, r, ylo, yhi, picks, steps, skin, lx, ly, lz, offset, periodic_y, nx, ny, nz):
+def _hard_sphere_mc(pos, r, ylo, yhi, picks, steps, cap, lx, ly, lz, offset, periodic_y, nx, ny, nz):
     """Hard-sphere Monte Carlo: move sphere picks[k] by steps[k] (3,) unless it would overlap.
 
     A move is accepted when every gap at contact radii r stays positive and y stays in
-    [ylo, yhi]; partners come from a Verlet list rebuilt once a sphere may have moved skin/2.
-    Returns the number of accepted moves.
+    [ylo, yhi].  Partners come from a cell list (cells >= 2 max r) updated move by move,
+    with at most cap spheres per cell.  Returns the number of accepted moves.
     """
-    cutoff = 2.0 * r.max() + skin
-    start, partners = _verlet_csr(pos, cutoff, lx, ly, lz, offset, periodic_y, nx, ny, nz)
-    moved = np.zeros(pos.shape[0])
+    npart = pos.shape[0]
+    hx, hy, hz = lx / nx, ly / ny, lz / nz
+    ncell = nx * ny * nz
+    nb_start, nb_cells = _neighbour_cells(nx, ny, nz, hx, offset, periodic_y)
+    count = np.zeros(ncell, dtype=np.int64)
+    slots = np.empty((ncell, cap), dtype=np.int64)
+    cell = np.empty(npart, dtype=np.int64)
+    slot = np.empty(npart, dtype=np.int64)
+    for p in range(npart):
+        c = (_cell_of(pos[p, 0], hx, nx) * ny + _cell_of(pos[p, 1], hy, ny)) * nz + _cell_of(pos[p, 2], hz, nz)
+        cell[p], slot[p] = c, count[c]
+        slots[c, count[c]] = p
+        count[c] += 1
+    trial = np.empty((1, 3))
     accepted = 0
     for k in range(picks.size):
         p = picks[k]
-        step = math.sqrt(steps[k, 0] ** 2 + steps[k, 1] ** 2 + steps[k, 2] ** 2)
-        if moved[p] + step > 0.5 * skin:
-            start, partners = _verlet_csr(pos, cutoff, lx, ly, lz, offset, periodic_y, nx, ny, nz)
-            moved[:] = 0.0
-        x = pos[p, 0] + steps[k, 0]
-        y = pos[p, 1] + steps[k, 1]
-        z = pos[p, 2] + steps[k, 2]
-        if y < ylo[p] or y > yhi[p]:
+        trial[0, 0] = pos[p, 0] + steps[k, 0]
+        trial[0, 1] = pos[p, 1] + steps[k, 1]
+        trial[0, 2] = pos[p, 2] + steps[k, 2]
+        if trial[0, 1] < ylo[p] or trial[0, 1] > yhi[p]:
             continue
+        _wrap_point(trial, 0, lx, ly, lz, offset, periodic_y)
+        x, y, z = trial[0, 0], trial[0, 1], trial[0, 2]
+        c_new = (_cell_of(x, hx, nx) * ny + _cell_of(y, hy, ny)) * nz + _cell_of(z, hz, nz)
         ok = True
-        for q in range(start[p], start[p + 1]):
-            o = partners[q]
-            dx, dy, dz = _min_image(x - pos[o, 0], y - pos[o, 1], z - pos[o, 2], lx, ly, lz, offset, periodic_y)
-            s = r[p] + r[o]
-            if dx * dx + dy * dy + dz * dz <= s * s:
-                ok = False
+        for kk in range(nb_start[c_new], nb_start[c_new + 1]):
+            cc = nb_cells[kk]
+            for q in range(count[cc]):
+                o = slots[cc, q]
+                if o == p:
+                    continue
+                dx, dy, dz = _min_image(x - pos[o, 0], y - pos[o, 1], z - pos[o, 2], lx, ly, lz, offset, periodic_y)
+                s = r[p] + r[o]
+                if dx * dx + dy * dy + dz * dz <= s * s:
+                    ok = False
+                    break
+            if not ok:
                 break
-        if ok:
-            pos[p, 0], pos[p, 1], pos[p, 2] = x, y, z
-            _wrap_point(pos, p, lx, ly, lz, offset, periodic_y)
-            moved[p] += step
-            accepted += 1
+        if not ok or (c_new != cell[p] and count[c_new] >= cap):
+            continue
+        pos[p, 0], pos[p, 1], pos[p, 2] = x, y, z
+        accepted += 1
+        c_old = cell[p]
+        if c_new != c_old:
+            # swap-remove from the old cell, append to the new one
+            last = slots[c_old, count[c_old] - 1]
+            slots[c_old, slot[p]] = last
+            slot[last] = slot[p]
+            count[c_old] -= 1
+            cell[p], slot[p] = c_new, count[c_new]
+            slots[c_new, count[c_new]] = p
+            count[c_new] += 1
     return accepted
+
 
 #: Relative inflation of the contact radii while relaxing, so that the final gaps are
 #: strictly above min_gap (by about this fraction of a radius) despite rounding.
@@ -929,7 +935,7 @@ def random_positions(
     lam = min(1.0, (_RSA_PHI / phi_eff) ** (1.0 / 3.0))
     placed, lam = _rsa_stage(domain, rng, r_sorted, ylo_s, yhi_s, lam)
     _growth_stage(domain, placed, r_sorted, ylo_s, yhi_s, lam, skin)
-    _mc_stage(domain, rng, placed, r_sorted, ylo_s, yhi_s, skin, int(mc_sweeps))
+    _mc_stage(domain, rng, placed, r_sorted, ylo_s, yhi_s, int(mc_sweeps))
 
     pos = np.empty((npart, 3))
     pos[order] = placed
@@ -1036,7 +1042,7 @@ def _growth_stage(domain, placed, r_sorted, ylo, yhi, lam, skin) -> None:
         )
 
 
-def _mc_stage(domain, rng, placed, r_sorted, ylo, yhi, skin, sweeps) -> None:
+def _mc_stage(domain, rng, placed, r_sorted, ylo, yhi, sweeps) -> None:
     """Hard-sphere Monte Carlo at contact radii slightly inflated (gaps stay > min_gap), in place."""
     npart = r_sorted.size
     if sweeps <= 0 or npart < 2:
@@ -1045,9 +1051,14 @@ def _mc_stage(domain, rng, placed, r_sorted, ylo, yhi, skin, sweeps) -> None:
     r = r_sorted * (1.0 + 0.5 * _RELAX_MARGIN)
     if not domain.walls:
         ylo, yhi = np.full(npart, -np.inf), np.full(npart, np.inf)
-    nx, ny, nz = _cell_counts(domain, 2.0 * float(r.max()) + skin, npart)
+    nx, ny, nz = _cell_counts(domain, 2.0 * float(r.max()), npart)
+    # disjoint spheres of radius rmin with centres in a cell fit in the cell grown by rmin
+    # at no more than the close-packing density 0.7405
+    h = domain.size / np.array([nx, ny, nz])
+    rmin = float(r.min())
+    cap = int(np.prod(h + 2.0 * rmin) * 0.7405 / (4.0 / 3.0 * np.pi * rmin**3)) + 1
     moves = sweeps * npart
     picks = rng.integers(0, npart, size=moves)
-    steps = rng.uniform(-1.0, 1.0, size=(moves, 3)) * (_MC_STEP * float(r_sorted.min()))
-    accepted = _hard_sphere_mc(placed, r, ylo, yhi, picks, steps, skin, lx, ly, lz, offset, periodic_y, nx, ny, nz)
+    steps = rng.uniform(-1.0, 1.0, size=(moves, 3)) * (_MC_STEP * rmin)
+    accepted = _hard_sphere_mc(placed, r, ylo, yhi, picks, steps, cap, lx, ly, lz, offset, periodic_y, nx, ny, nz)
     logger.debug("hard-sphere MC: %d sweeps, acceptance %.2f", sweeps, accepted / moves)

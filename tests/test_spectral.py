@@ -101,17 +101,17 @@ def single_sphere_moments(length: float, n: int, pos, force, torque, a: float = 
 @pytest.mark.parametrize("parallel", [False, True])
 def test_kernels_equal_forcing_definition(parallel):
     rng = np.random.default_rng(3)
-    size = np.array([20.0, 22.0, 24.0])
-    be = SpectralBackend(size, MU, (40, 44, 46), workers=2)
-    n = 12
+    size = np.array([38.0, 22.0, 24.0])
+    be = SpectralBackend(size, MU, (76, 44, 46), workers=2)  # dx = 0.5: 4 x 2 blocks of 19 points
+    n = 16
     pos = be._wrap(rng.uniform(-0.2, 1.2, (n, 3)) * size)  # some outside the box: wrapped
     radii = rng.choice([0.8, 1.1], n)  # bidisperse
     env = forcing.Envelopes.from_radii(radii)
     force = rng.normal(size=(n, 3))
     dipole = rng.normal(size=(n, 3, 3))
     gs = -dipole / env.sigma_dipole[:, None, None] ** 2
-    if parallel:
-        assert be._blocks(pos, env.cutoff.max()) is not None  # the coloured path is exercised
+    if parallel:  # the coloured path is exercised, with two blocks of one colour side by side
+        assert be._blocks(pos, env.cutoff.max()).colors.shape == (4, 2)
     grid = be.spread_to_grid(pos, env, force, gs, parallel=parallel).copy()
 
     d, part, q = pairs_within_cutoff(be, pos, env)

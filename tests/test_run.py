@@ -1,0 +1,79 @@
+"""End to end through the CLI: results.json has the contract's keys; nothing is modelled that
+the scene does not need."""
+
+import json
+
+import numpy as np
+import pytest
+
+from fcmfem.cli import demos, main
+
+CONTRACT_KEYS = {"velocity", "angular_velocity", "stresslet", "positions", "model", "statistics", "timing",
+                 "solver", "warnings"}
+
+
+def run_scene(write_scene, tmp_path, text, *overrides):
+    out = tmp_path / "out"
+    assert main(["run", str(write_scene(text)), "--out", str(out), *[f"--set={o}" for o in overrides]]) == 0
+    return json.loads((out / "results.json").read_text())
+
+
+SPHERE = """
+name = "sphere"
+[fluid]
+viscosity = 2.0
+[domain]
+size = [6.0, 6.0, 6.0]
+shear_rate = {shear}
+[particles]
+radius = 0.5
+positions = [[3.0, 3.0, 3.0]]
+force = [[{fx}, 0.0, 0.0]]
+[solver]
+backend = "spectral"
+grid = [32, 32, 32]
+"""
+
+
+def test_static_sphere_in_own_units(write_scene, tmp_path):
+    """V = F/(6 pi mu a)(1 - 2.837 a/L + ...): viscosity 2 and radius 0.5 are honoured."""
+    res = run_scene(write_scene, tmp_path, SPHERE.format(shear=0.0, fx=3.0))
+    assert CONTRACT_KEYS <= set(res)
+    v = np.array(res["velocity"])
+    stokes = 3.0 / (6 * np.pi * 2.0 * 0.5)
+    # Hasimoto's periodic correction to first order in a/L = 1/12; the next term, 4.19 (a/L)^3
+    # = 2.4e-3 for a sphere (different for a Gaussian blob), sets the tolerance
+    assert v[0, 0] / stokes == pytest.approx(1 - 2.837 * 0.5 / 6.0, abs=4e-3)
+    assert res["model"] == {**res["model"], "kind": "fcm", "monopole": True, "dipole": "stresslet"}
+    assert res["solver"]["rigidity_iterations"] == 0  # an isolated sphere feels no strain: no iteration
+    assert res["timing"]["steps"] == 0
+
+
+def test_nothing_forces_the_fluid_no_solve(write_scene, tmp_path):
+    res = run_scene(write_scene, tmp_path, SPHERE.format(shear=0.0, fx=0.0))
+    assert res["solver"]["backend"] == "none" and res["solver"]["stokes_solves"] == 0
+    assert np.allclose(res["velocity"], 0.0)
+
+
+def test_sphere_in_shear_gets_rigid_stresslet(write_scene, tmp_path):
+    """S_xy = (20/3) pi mu a^3 E_xy up to the periodic correction ~ (a/L)^3."""
+    res = run_scene(write_scene, tmp_path, SPHERE.format(shear=1.0, fx=0.0))
+    s = np.array(res["stresslet"])[0]
+    expected = 20 / 3 * np.pi * 2.0 * 0.5**3 * 0.5
+    assert s[0, 1] == pytest.approx(expected, rel=0.03)  # periodic images: O(phi) = 4.19 (a/L)^3 ~ 2.4e-3 and more
+    assert res["solver"]["rigidity_iterations"] > 0
+    assert np.array(res["angular_velocity"])[0, 2] == pytest.approx(-0.5, abs=1e-3)
+
+
+@pytest.mark.parametrize("name", sorted(demos()))
+def test_demo_smoke(name, tmp_path):
+    """Every bundled demo runs in smoke mode and ends with its own physics assertion."""
+    out = tmp_path / name
+    assert main(["demo", name, "--smoke", "--out", str(out)]) == 0
+    assert any(out.glob("*.png"))
+
+
+def test_demo_list_names_the_contract_demos(capsys):
+    assert main(["demo", "--list"]) == 0
+    listed = set(capsys.readouterr().out.split())
+    assert {"periodic-shear", "couette"} <= listed
