@@ -376,3 +376,17 @@ def test_self_diffusivity_detects_diffusive_regime():
     t = np.linspace(0.1, 10, 50)
     assert dps.self_diffusivity(t, 2 * 0.7 * t) == pytest.approx(0.7)
     assert dps.self_diffusivity(t, 3.0 * t**2) is None  # ballistic
+
+
+def test_trajectory_does_not_depend_on_the_time_step():
+    """Flights and contacts are exact, so dt only sets the sampling: same state at t = 1.2."""
+    box, parts = _gas(150, 0.2, seed=8, shear=1.0, T0=1.0)
+    finals = []
+    for dt in (0.02, 0.06):
+        cfg = dps.DPSConfig(relaxation_time=2.0, dt=dt)
+        res = dps.simulate(box, parts, cfg, steps=int(round(1.2 / dt)), sample_every=1000)
+        finals.append((res.state.positions, res.state.velocities, res.state.n_collisions))
+    assert finals[0][2] == finals[1][2] > 100
+    # different event grouping changes only the round-off, amplified by ~100 collisions
+    np.testing.assert_allclose(finals[0][0], finals[1][0], rtol=0, atol=1e-8)
+    np.testing.assert_allclose(finals[0][1], finals[1][1], rtol=0, atol=1e-8)

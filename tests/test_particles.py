@@ -307,6 +307,26 @@ def test_random_positions_reach_phi_040(domain, spec):
         assert np.all(pos[:, 1] - radii >= 0.0) and np.all(pos[:, 1] + radii <= domain.size[1])
 
 
+def test_random_placement_has_hard_sphere_contact_statistics():
+    """Overlap relaxation alone leaves about one near-contact per sphere; the Monte Carlo stage
+    must bring the pairs in a thin shell near contact to the equilibrium hard-sphere count
+    N/2 * n * g0 * 4 pi (2a)^2 h, with the Carnahan-Starling contact value g0 = (1 - phi/2)/(1 - phi)^3."""
+    box = PeriodicBox(size=[16.0, 16.0, 16.0], offset=3.0)
+    radii = _dense_radii(box, 0.40, [(1.0, 1.0)])
+    pos = random_positions(box, radii, seed=2)
+    gaps = _all_gaps(box, pos, radii)
+    n, phi = radii.size, Particles(pos, radii).volume_fraction(box)
+    g0 = (1 - phi / 2) / (1 - phi) ** 3
+    density = n / box.volume()
+    shell = 0.1
+    expected = 0.5 * n * density * g0 * 4 * math.pi * 2.0**2 * shell
+    # ~350 pairs: Poisson noise 5 %, and g(r) falls by ~10 % across the shell, so +-25 %
+    # separates equilibrium from the relaxation's contact peak (about 600 pairs here)
+    assert 0.75 * expected < np.sum(gaps < shell) < 1.25 * expected
+    # equilibrium expects ~35 pairs within 0.01 a, relaxation alone gives ~470
+    assert np.sum(gaps < 0.01) < 3 * 0.1 * expected
+
+
 def test_random_positions_deterministic_per_seed():
     box = PeriodicBox(size=[12.0, 12.0, 12.0], offset=2.0)
     radii = _dense_radii(box, 0.3, [(1.0, 0.5), (0.5, 0.5)])

@@ -1,0 +1,126 @@
+"""Closed forms of fcmfem.theory: limits, internal consistency and the root structure the thesis states."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fcmfem import theory
+
+
+def test_g0_forms_and_dilute_limit():
+    # Carnahan-Starling with the corrected sign: g0(0.3) = 0.85/0.343
+    assert theory.g0_carnahan_starling(0.3) == pytest.approx(0.85 / 0.343, rel=1e-14)
+    # both tend to 1 + 5/2 phi (hard-sphere second virial coefficient) as phi -> 0
+    for g0 in (theory.g0_carnahan_starling, lambda p: theory.g0_lun_savage(p, 0.64)):
+        phi = 1e-6
+        assert (g0(phi) - 1.0) / phi == pytest.approx(2.5, rel=1e-4)  # O(phi) correction
+    # thesis fig 3-5: the two are close at moderate phi, Lun-Savage diverges at phi_m
+    assert theory.g0_lun_savage(0.15) == pytest.approx(theory.g0_carnahan_starling(0.15), rel=0.05)
+    assert theory.g0_lun_savage(0.6399) > 100
+
+
+def test_viscosity_closed_forms():
+    assert theory.einstein_viscosity(0.1) == pytest.approx(1.25)
+    assert theory.batchelor_green_viscosity(0.1) == pytest.approx(1.25 + 0.062)
+    # Krieger-Dougherty reduces to Einstein at first order and diverges at phi_m
+    phi = 1e-6
+    assert (theory.krieger_dougherty(phi) - 1) / phi == pytest.approx(2.5, rel=1e-5)
+    assert theory.krieger_dougherty(0.699) > 1e3
+
+
+def test_batchelor_green_far_field():
+    r = np.array([3.0, 5.0, 10.0])
+    A, B, C = theory.batchelor_green_ABC(r)
+    np.testing.assert_allclose(A, 5 / r**3 - 8 / r**5 + 25 / r**6, rtol=1e-14)
+    np.testing.assert_allclose(B, 16 / (3 * r**5), rtol=1e-14)
+    np.testing.assert_allclose(C, 25 / (2 * r**3) - 25 / (4 * r**6), rtol=1e-14)
+    # far field: A ~ 5/r^3 (the stresslet of one sphere), B decays faster
+    A, B, _ = theory.batchelor_green_ABC(1e3)
+    assert A * 1e9 == pytest.approx(5.0, rel=1e-5) and B < 1e-14
+
+
+@pytest.mark.parametrize("St", [1.0, 3.5, 5.0, 10.0])
+@pytest.mark.parametrize("phi", [0.05, 0.15, 0.3])
+def test_elastic_quartic_is_the_cubic(St, phi):
+    """At e = 1 the quartic 3-37 loses its leading term and equals (9/St) times the cubic 3-35."""
+    d = theory.inelastic_quartic_coefficients(St, phi, 1.0)
+    assert d[0] == 0.0
+    np.testing.assert_allclose(d[1:], 9 / St * theory.ignited_cubic_coefficients(St, phi), rtol=1e-12, atol=1e-14)
+    # and the temperatures agree as e -> 1 (continuity of the root)
+    assert theory.inelastic_temperature(St, phi, 1 - 1e-7) == pytest.approx(theory.ignited_temperature(St, phi), rel=1e-4)
+
+
+def test_ignited_root_is_a_root_and_positive():
+    for St in (1.0, 3.5, 5.0, 10.0):
+        for phi in (0.05, 0.15, 0.3):
+            T = theory.ignited_temperature(St, phi)
+            g0 = theory.g0_carnahan_starling(phi)
+            w = 24 / (5 * math.sqrt(math.pi)) * phi * g0 * math.sqrt(T)
+            c = theory.ignited_cubic_coefficients(St, phi)
+            assert T > 0
+            assert abs(np.polyval(c, w)) < 1e-9 * max(1.0, w**3)
+
+
+def test_root_structure_stated_in_section_5_3():
+    """phi > phi_cr = 0.058: one positive root for every St; below, three between St_i ~ 4.9 and St_q."""
+    for St in (1.0, 3.5, 5.0, 7.0, 10.0, 20.0):
+        assert len(theory.ignited_roots(St, 0.1)) == 1
+    assert len(theory.ignited_roots(6.0, 0.01)) == 3  # St_i ~ 4.9 < 6 < St_q ~ 0.96^(1/2)/0.1 = 9.8
+    assert len(theory.ignited_roots(4.0, 0.01)) == 1  # below St_i only the quenched-like root
+    # the highest root scales like the ignited O(St^2/phi^2) ..., the lowest like O(St^3 phi)
+    lo, _, hi = theory.ignited_roots(6.0, 0.005)
+    assert hi > 100 * lo
+
+
+def test_inelasticity_lowers_agitation():
+    """Inelastic collisions add dissipation: T decreases with e (fig 3-25a)."""
+    Ts = [theory.inelastic_temperature(5.0, 0.15, e) for e in (1 - 1e-9, 0.9, 0.7, 0.5)]
+    assert all(a > b for a, b in zip(Ts, Ts[1:]))
+
+
+def test_anisotropy_traceless_and_signs():
+    T = theory.ignited_temperature(5.0, 0.15)
+    a = theory.anisotropy(5.0, 0.15, T)
+    assert np.trace(a) == pytest.approx(0.0, abs=1e-15)
+    assert a[0, 0] > 0 > a[1, 1] == a[2, 2]  # flow direction dominant (fig 3-15)
+    assert a[0, 1] < 0  # shear stress of the right sign: T12 < 0 under u = gamma y e_x
+    # St -> infinity with e = 1: the collisions isotropise the agitation (a_22 -> -1/(St w + 1) -> 0)
+    T = theory.ignited_temperature(1e4, 0.15)
+    assert abs(theory.anisotropy(1e4, 0.15, T)[1, 1]) < 1e-3
+
+
+def test_quenched_state_consistency():
+    """eq 3-52: T equals (T11 + T22 + T33)/3 of its own components, and T22 = 4 T33."""
+    for St in (0.5, 1.0, 3.5):
+        Tij = theory.quenched_kinetic_stress(St, 0.05)
+        assert np.trace(Tij) / 3 == pytest.approx(theory.quenched_temperature(St, 0.05), rel=1e-14)
+        assert Tij[1, 1] == pytest.approx(4 * Tij[2, 2])
+        assert Tij[0, 1] < 0
+
+
+def test_transition_selects_quenched_and_ignited_limits():
+    """eq 3-54 at low St phi has a root near the quenched state; at high agitation near the ignited one."""
+    lo = theory.transition_roots(1.0, 0.05)
+    assert lo[0] == pytest.approx(theory.quenched_temperature(1.0, 0.05), rel=0.05)
+    hi = theory.transition_roots(10.0, 0.01)
+    assert hi[-1] == pytest.approx(theory.ignited_temperature(10.0, 0.01), rel=0.1)
+
+
+def test_collision_times():
+    # eq 3-56: tau_cgamma = n / (2 f_cgamma) = pi / (16 phi gamma)
+    phi, a, gam = 0.1, 0.3, 2.0
+    n = phi / (4 / 3 * math.pi * a**3)
+    assert n / (2 * theory.shear_collision_frequency(phi, gam, a)) == pytest.approx(theory.shear_collision_time(phi, gam))
+    # eq 3-43 scales as 1/sqrt(T)
+    assert theory.collision_time(4.0, phi, a) == pytest.approx(0.5 * theory.collision_time(1.0, phi, a))
+
+
+def test_collisional_stress_isotropic_limit():
+    """eq 3-57 with isotropic T_ij and no shear gives 2(1+e) phi^2 g0 T delta_ij, eq 3-61 at lambda = 0."""
+    theta = theory.collisional_stress(2.0 * np.eye(3), 0.2, 1.0, 0.0)
+    expect = theory.collisional_normal_stress(2.0, 0.2, 0.0) * 0.2
+    np.testing.assert_allclose(np.diag(theta), expect, rtol=1e-14)
+    assert theory.anisotropy_lambda(0.0) == 1.0  # drag dominated: lambda -> 1
