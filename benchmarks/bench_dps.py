@@ -52,11 +52,13 @@ def time_strain(box, parts, cfg, warm: float, strain: float) -> dict:
     res = dps.simulate(box, parts, cfg, steps=warm_steps, sample_every=50, state=res.state)
     c0 = res.state.n_collisions
     steps = int(round(strain / dt))
-    t0 = time.perf_counter()
+    t0, c0_cpu = time.perf_counter(), time.process_time()
     res = dps.simulate(box, parts, cfg, steps=warm_steps + steps, sample_every=50, state=res.state)
     wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0_cpu
     n = parts.n
-    return {"n": n, "wall_per_strain": wall / (steps * dt), "psps": n * steps / wall,
+    return {"n": n, "wall_per_strain": wall / (steps * dt), "cpu_per_strain": cpu / (steps * dt),
+            "psps": n * steps / wall,
             "collisions_per_strain": (res.state.n_collisions - c0) / (steps * dt),
             "steps_per_strain": 1 / dt, "rebuilds": res.timing["rebuilds"], "redone": res.timing["redone_steps"],
             "T": float(np.mean(res.state.series_T[-5:]) / parts.radii[0] ** 2)}
@@ -75,23 +77,28 @@ def main() -> None:
     m = time_strain(box, parts, cfg, warm, strain)
     print(f"{'quantity':<34}{'value':>14}")
     print(f"{'wall s per strain unit':<34}{m['wall_per_strain']:>14.3f}")
+    print(f"{'CPU s per strain unit (1 thread)':<34}{m['cpu_per_strain']:>14.3f}")
     print(f"{'particle-steps per s':<34}{m['psps']:>14.3e}")
     print(f"{'steps per strain unit (dt rule)':<34}{m['steps_per_strain']:>14.1f}")
     print(f"{'collisions per strain unit':<34}{m['collisions_per_strain']:>14.0f}")
     print(f"{'T/(gamma a)^2 (theory eq 3-35)':<34}{m['T']:>9.2f} ({theory.ignited_temperature(St, phi):.2f})")
     print(f"{'list builds / steps redone':<34}{m['rebuilds']:>9d} / {m['redone']}")
-    print(f"{'speed-up over LAMMPS (5.1 s)':<34}{LAMMPS_S_PER_STRAIN / m['wall_per_strain']:>14.1f}")
+    print(f"{'speed-up over LAMMPS, wall':<34}{LAMMPS_S_PER_STRAIN / m['wall_per_strain']:>14.1f}")
+    print(f"{'speed-up over LAMMPS, CPU':<34}{LAMMPS_S_PER_STRAIN / m['cpu_per_strain']:>14.1f}")
+    print("(wall and CPU differ when other processes share the cores; CPU is the one-core cost)")
 
     sizes = [500, 1000, 2000, 4000] if args.quick else [500, 1000, 2000, 4000, 8000]
     print("\n# scaling with N at the same phi and St (linear: constant us per particle per strain unit)")
-    print(f"{'N':>6}{'s/strain':>11}{'us/(particle strain)':>22}{'ratio to N=500':>16}{'coll/strain':>13}")
+    print(f"{'N':>6}{'wall s/strain':>15}{'CPU s/strain':>14}{'CPU us/(particle strain)':>26}{'ratio to N=500':>16}"
+          f"{'coll/strain':>13}")
     base = None
     for n in sizes:
         box, parts, cfg = suspension(n, phi, St, seed=3)
         m = time_strain(box, parts, cfg, warm / 2, strain / 2)
-        per = m["wall_per_strain"] / n * 1e6
+        per = m["cpu_per_strain"] / n * 1e6
         base = base or per
-        print(f"{n:>6}{m['wall_per_strain']:>11.3f}{per:>22.1f}{per / base:>16.2f}{m['collisions_per_strain']:>13.0f}")
+        print(f"{n:>6}{m['wall_per_strain']:>15.3f}{m['cpu_per_strain']:>14.3f}{per:>26.1f}{per / base:>16.2f}"
+              f"{m['collisions_per_strain']:>13.0f}")
 
 
 if __name__ == "__main__":

@@ -4,7 +4,7 @@ Spheres of radius a = 1 at a fixed volume fraction in a Lees-Edwards box with a 
 offset (so the shifted rows across y = Ly are exercised), cutoff 2.2 a (the lubrication range
 of the thesis, section 3-5).  Linear growth shows as a flat time / N column.  Positions are
 uniform random points (overlapping spheres do not change the search cost); the last table
-times ``random_positions`` at phi = 0.40.
+times ``random_positions`` at phi = 0.40.  Times are the best CPU time of a few repeats.
 
 Run:  /usr/bin/python3 benchmarks/bench_neighbours.py [--quick]
 """
@@ -34,12 +34,16 @@ def box_for(n: int, phi: float = PHI) -> PeriodicBox:
 
 
 def best_time(fn, repeats: int) -> float:
-    """Smallest wall time of repeats calls (the least disturbed by the other jobs on the machine)."""
+    """Smallest CPU time of this process over repeats calls.
+
+    CPU time rather than wall time: the machine is shared, and waiting for a core is not
+    the search's cost (single-threaded code, so CPU time <= wall time).
+    """
     best = math.inf
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, time.process_time() - t0)
     return best
 
 

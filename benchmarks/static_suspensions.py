@@ -14,7 +14,6 @@ Prints a table and writes it to out/static_suspensions.json.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import math
 import sys

@@ -69,7 +69,7 @@ import numba
 import numpy as np
 
 from . import theory
-from .particles import CouetteSlab, Particles, PeriodicBox, neighbour_pairs
+from .particles import CouetteSlab, Particles, PeriodicBox, neighbour_pairs, overlaps
 
 logger = logging.getLogger(__name__)
 
@@ -91,7 +91,8 @@ PDF_EDGES = np.linspace(-6.0, 6.0, 61)
 class DPSConfig:
     """Parameters of a DPS run.
 
-    relaxation_time:  tau_p of the drag (eq 3-4); math.inf for no drag (granular gas)
+    relaxation_time:  tau_p of the drag (eq 3-4), one value for all spheres; math.inf for no drag
+                      (granular gas).  Masses (4/3) pi a^3 rho_p enter the collisions only
     restitution:      normal restitution e of particle-particle collisions, 0 < e <= 1 (eq 3-40)
     wall_restitution: restitution of particle-wall collisions (Couette); None means ``restitution``
     dt:               time step; None chooses min(tau_p, tau_c, 1/gamma)/steps_per_time_scale (section 3.4)
@@ -292,8 +293,7 @@ def _flight_factors(t, inv_tau):
     p1 = 0.0
     p2 = 0.0
     ps = 0.0
-    term = 1.0  # (-h)^k / (k+2)!
-    term *= 0.5
+    term = 0.5  # (-h)^k / (k+2)!
     for k in range(24):
         p2 += term
         p1 += term * (k + 2)
@@ -317,7 +317,7 @@ def _flight(x0, y0, z0, vx0, vy0, vz0, t, inv_tau, gam, yc):
 
 
 @numba.njit(cache=True)
-def _peculiar_path_bound(vx0, vy0, w0, vz0, t, gam):
+def _peculiar_path_bound(vy0, w0, vz0, t, gam):
     """Upper bound on the length of the peculiar path int |v - u| over a flight of duration t."""
     wmax = abs(w0) + abs(gam * vy0) * t
     return t * math.sqrt(wmax * wmax + vy0 * vy0 + vz0 * vz0)
@@ -337,7 +337,7 @@ def _advance(pos, vel, loc_t, path, disp, p, t, inv_tau, gam, yc):
     if dt <= 0.0:
         return
     w0 = vel[p, 0] - gam * (pos[p, 1] - yc)
-    path[p] += _peculiar_path_bound(vel[p, 0], vel[p, 1], w0, vel[p, 2], dt, gam)
+    path[p] += _peculiar_path_bound(vel[p, 1], w0, vel[p, 2], dt, gam)
     x, y, z, vx, vy, vz = _flight(pos[p, 0], pos[p, 1], pos[p, 2], vel[p, 0], vel[p, 1], vel[p, 2],
                                   dt, inv_tau, gam, yc)
     disp[p, 0] += x - pos[p, 0]
@@ -865,6 +865,11 @@ def initial_state(domain: Domain, particles: Particles, config: DPSConfig) -> DP
     vel = (particles.velocities if particles.velocities is not None
            else domain.background_velocity(particles.positions))
     pos, vel = domain.wrap(particles.positions, vel)
+    touching = overlaps(domain, pos, particles.radii, tol=1e-9 * float(particles.radii.max()))
+    if touching:
+        i, j, gap = touching[0]
+        raise ValueError(f"dps: {len(touching)} overlapping pairs at the start (e.g. {i}, {j}, gap {gap:.3g}); "
+                         "hard spheres must start apart")
     T0 = float(np.trace(velocity_covariance(fluctuations(domain, pos, vel))) / 3.0) if pos.shape[0] else 0.0
     dt = choose_time_step(domain, particles.radii, config, T0)
     return DPSState(positions=np.ascontiguousarray(pos), velocities=np.ascontiguousarray(vel), dt=dt,

@@ -37,19 +37,16 @@ def read_gmsh(path: str | Path, comm: MPI.Comm) -> dmesh.Mesh:
     path = Path(path)
     if comm.rank == 0 and not path.is_file():
         raise FileNotFoundError(f"mesh file {path} not found")
-    initialized_here = not gmsh.isInitialized()
-    if initialized_here:
+    # only rank 0 holds a gmsh model; model_to_mesh broadcasts it to the others
+    if comm.rank == 0:
         gmsh.initialize()
-    try:
         gmsh.option.setNumber("General.Terminal", 0)
-        if comm.rank == 0:
-            gmsh.model.add("fcmfem")
-            gmsh.merge(str(path))
+        gmsh.model.add("fcmfem")
+        gmsh.merge(str(path))
+    try:
         msh, _, _ = gmshio.model_to_mesh(gmsh.model, comm, 0, gdim=3)
     finally:
         if comm.rank == 0:
-            gmsh.model.remove()
-        if initialized_here:
             gmsh.finalize()
     nodes_per_cell = msh.geometry.dofmap.links(0).size if msh.topology.index_map(3).size_local else 4
     if nodes_per_cell != 4:

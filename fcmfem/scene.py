@@ -69,7 +69,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any]]] = {
         "lubrication": ("table", None),
         "stokes_number": ("float+", None),
         "relaxation_time": ("float+", None),
-        "restitution": ("float0+", 1.0),
+        "restitution": ("float+", 1.0),
     },
     "model.repulsion": {"force": ("float+", 0.3), "range": ("float+", 2.2)},
     "model.lubrication": {"range": ("float+", 2.2)},
@@ -507,7 +507,7 @@ def _check_model(mod: dict, dom: dict, torque, problems: list[str]) -> None:
         if mod.get("stokes_number") is not None and dom.get("shear_rate", 0.0) == 0.0:
             problems.append("model.stokes_number needs domain.shear_rate != 0 (St = shear_rate*tau_p); use relaxation_time")
         if mod.get("restitution", 1.0) > 1.0:
-            problems.append(f"model.restitution = {mod['restitution']}: must lie in [0, 1]")
+            problems.append(f"model.restitution = {mod['restitution']}: must lie in (0, 1]")
     else:
         if torque is not None and mod.get("dipole") == "none":
             problems.append("particles.torque needs model.dipole = \"torque\" or \"stresslet\" (dipole = \"none\" drops torques)")

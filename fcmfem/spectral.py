@@ -28,9 +28,14 @@ modes lost beyond the Nyquist wavenumber weigh ~ exp(-pi^2 sigma^2 / dx^2): resu
 exponentially with the grid (tests/test_spectral.py fits that rate).  The dipole envelope
 sigma' = 0.81 sigma converges more slowly than the monopole, so sigma'/dx sets the resolution.
 
-Truncation: the default 6 sigma (``forcing.DEFAULT_TRUNCATION``) costs 2.5e-7 (V) and 1e-7
-(Omega, E) relative to an untruncated envelope; 5 sigma costs 6e-5 / 2e-5 for 0.58 of the
-stencil, 4 sigma 5e-3 / 2e-3 for 0.30 of it (benchmarks/bench_spectral.py, table 2).
+Truncation (4000 spheres at phi = 0.15, sigma = 1.5 dx, benchmarks/bench_spectral.py table 2,
+max error over particles relative to the RMS, against 9 sigma): the default 6 sigma
+(``forcing.DEFAULT_TRUNCATION``) costs 4e-7 in V and 1e-7 in Omega and E; 5 sigma costs 8e-5 /
+2e-5 / 3e-5 for 0.58 of the stencil points; 4 sigma 6e-3 / 2e-3 / 3e-3 for 0.30 of them.
+
+Cost: the stencils of a dense suspension cover the grid several times over (at the thesis scale,
+3054 points per particle x 4000 particles = 5.8 x 128^3), and each point costs about 12
+multiply-adds to spread and again to filter, comparable to the per-point work of the six FFTs.
 
 Single-sphere truths the tests use (cubic box of side L, exact up to exponentially small terms):
 V 6 pi mu a / F = 1 - 2.8373 a/L + 4 (a/L)^3 (Hasimoto's constant; the cubic term is the k = 0
@@ -42,11 +47,12 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numba
 import numpy as np
 import scipy.fft
+from numpy.typing import ArrayLike
 
 from . import forcing
 from .forcing import Envelopes, Moments, velocity_gradient_moments_to
@@ -371,7 +377,7 @@ class SpectralBackend:
 
     def __init__(
         self,
-        size,
+        size: ArrayLike,
         viscosity: float,
         grid: tuple[int, int, int],
         truncation: float = forcing.DEFAULT_TRUNCATION,
@@ -414,7 +420,7 @@ class SpectralBackend:
         pos = self._wrap(positions)
         n = pos.shape[0]
         # Particles are visited in a space-filling-curve order: neighbours share grid cache lines,
-        # which halves the spreading/filtering time of a large random suspension.
+        # 1.5-2x faster spreading/filtering for a large random suspension (measured at 128^3).
         order = self.spatial_order(pos)
         pos = np.ascontiguousarray(pos[order])
         radii = np.broadcast_to(np.asarray(radii, dtype=float), (n,))[order]
@@ -444,6 +450,7 @@ class SpectralBackend:
 
         self.timings = SolveTimings(t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4)
         self.solves += 1
+        log.debug("spectral solve %d: %d particles, %s", self.solves, n, self.timings)
         return moments
 
     def report(self) -> dict:
@@ -528,16 +535,25 @@ class SpectralBackend:
     # -- building blocks (public for tests and benchmarks) -------------------------------------
 
     def spread_to_grid(
-        self, pos, env: Envelopes, force, gs, use_f: bool = True, use_g: bool = True, parallel: bool | None = None
+        self,
+        pos,
+        env: Envelopes,
+        force,
+        gs,
+        use_f: bool = True,
+        use_g: bool = True,
+        parallel: bool | None = None,
+        clear: bool = True,
     ) -> np.ndarray:
         """Force density of eq 2-9 on the grid, (3,nx,ny,nz), in the reused buffer.
 
         pos (N,3) wrapped into the box, force (N,3), gs (N,3,3) = -G / sigma'^2.  ``parallel``:
         use the coloured blocks (default: when numba has more than one thread and the box holds
-        at least 2 x 2 blocks two stencils wide).
+        at least 2 x 2 blocks two stencils wide).  ``clear=False`` adds to the buffer.
         """
         f = self._force_grid
-        f.fill(0.0)
+        if clear:
+            f.fill(0.0)
         if not (use_f or use_g) or pos.shape[0] == 0:
             return f
         h = tuple(float(x) for x in self.spacing)
@@ -558,9 +574,7 @@ class SpectralBackend:
         amom = np.zeros((n, 3, 3))
         h = tuple(float(x) for x in self.spacing)
         _filter(pos, env.sigma, env.sigma_dipole, env.cutoff, h, self.grid, u, want_strain, vel, amom)
-        d_moment = amom / env.sigma_dipole[:, None, None] ** 2
-        omega, strain = velocity_gradient_moments_to(d_moment)
-        return Moments(vel, omega, strain if want_strain else None)
+        return _moments(vel, amom, env, want_strain)
 
     # -- helpers -----------------------------------------------------------------------------
 
@@ -596,6 +610,12 @@ class SpectralBackend:
         # nb[0], nb[1] even: each colour holds the same number of blocks
         colors = np.stack([ids[colour == c] for c in range(4)]).astype(np.int64)
         return _Blocks(order.astype(np.int64), starts.astype(np.int64), colors)
+
+
+def _moments(vel: np.ndarray, amom: np.ndarray, env: Envelopes, want_strain: bool) -> Moments:
+    """Moments from the kernel sums: D = A / sigma'^2 of the envelope filtered (N,3,3)."""
+    omega, strain = velocity_gradient_moments_to(amom / env.sigma_dipole[:, None, None] ** 2)
+    return Moments(vel, omega, strain if want_strain else None)
 
 
 def _unpermute(m: Moments, order: np.ndarray) -> Moments:

@@ -42,10 +42,10 @@ Linear solvers, set up once per backend (operator assembly, AMG hierarchy or fac
 * ``"lu"``: MUMPS on the monolithic matrix, with the gauge fixed by pinning one velocity
   node (periodic) and one pressure dof instead of a nullspace; the factorisation is reused for
   every right-hand side.
-* ``"fieldsplit"``: MINRES with the block-diagonal preconditioner diag(AMG(A_uu), M_p / mu),
-  nullspaces (constant velocities in the periodic box, constant pressure) that vanish on
-  slave dofs, and a zero-weight pressure mass term so that slave pressure rows carry a unit
-  diagonal.
+* ``"fieldsplit"``: MINRES with the block-diagonal preconditioner diag(AMG(A_uu), M_p / mu)
+  (one BoomerAMG V-cycle, Jacobi on the pressure mass matrix), nullspaces (constant velocities
+  in the periodic box, constant pressure) that vanish on slave dofs; slave rows carry a unit
+  diagonal in both diagonal blocks.
 User PETSc options (``petsc_options``, without prefix) override the defaults.
 """
 
@@ -101,7 +101,16 @@ DEFAULT_OPTIONS = {
         "pc_type": "fieldsplit",
         "pc_fieldsplit_type": "additive",
         "fieldsplit_u_ksp_type": "preonly",
-        "fieldsplit_u_pc_type": "gamg",
+        # one BoomerAMG V-cycle on the velocity block: with HMIS coarsening, ext+i
+        # interpolation truncated to 4 entries and a strong threshold of 0.5 (3D), it held 46
+        # MINRES iterations against GAMG's 83 and halved the time per solve on 15k dofs
+        # (benchmarks/bench_fem_solver.py compares it with the GAMG-default baseline)
+        "fieldsplit_u_pc_type": "hypre",
+        "fieldsplit_u_pc_hypre_type": "boomeramg",
+        "fieldsplit_u_pc_hypre_boomeramg_coarsen_type": "HMIS",
+        "fieldsplit_u_pc_hypre_boomeramg_interp_type": "ext+i",
+        "fieldsplit_u_pc_hypre_boomeramg_P_max": 4,
+        "fieldsplit_u_pc_hypre_boomeramg_strong_threshold": 0.5,
         "fieldsplit_p_ksp_type": "preonly",
         "fieldsplit_p_pc_type": "jacobi",
         "ksp_max_it": 2000,
@@ -185,6 +194,55 @@ class _Constraint:
             a[self.owned_slaves] = 0.0
         vec.ghostUpdate(addv=_ADD, mode=_REVERSE)
         vec.ghostUpdate(addv=_INSERT, mode=_FORWARD)
+
+    def _global(self, local: np.ndarray) -> np.ndarray:
+        """Global unrolled indices of local unrolled indices (owned or ghost)."""
+        imap = self.space.dofmap.index_map
+        local = np.asarray(local, dtype=np.int64)
+        blocks = imap.local_to_global((local // self.bs).astype(np.int32))
+        return blocks.astype(np.int64) * self.bs + local % self.bs
+
+    def prolongation(self) -> PETSc.Mat:
+        """K: u_full = K u_reduced; identity on non-slaves, slave rows hold the master coefficients."""
+        n_global = self.space.dofmap.index_map.size_global * self.bs
+        rows = np.arange(self.n_owned, dtype=np.int64)
+        counts = np.ones(self.n_owned, dtype=np.int64)
+        is_slave = np.zeros(self.n_owned, dtype=bool)
+        is_slave[self.owned_slaves] = True
+        counts[self.owned_slaves] = 0
+        np.add.at(counts, self.k_slave, 1)
+        indptr = np.concatenate([[0], np.cumsum(counts)])
+        cols = np.empty(indptr[-1], dtype=np.int64)
+        vals = np.empty(indptr[-1])
+        plain = rows[~is_slave]
+        cols[indptr[plain]] = self._global(plain)
+        vals[indptr[plain]] = 1.0
+        # k_slave is sorted by slave (built slave by slave), so masters fill each slave row in order
+        order = np.argsort(self.k_slave, kind="stable")
+        ks, km, kc = self.k_slave[order], self.k_master[order], self.k_coeff[order]
+        first = np.searchsorted(ks, ks, side="left")
+        pos = indptr[ks] + (np.arange(ks.size) - first)
+        cols[pos] = self._global(km)
+        vals[pos] = kc
+        k = PETSc.Mat().createAIJ(size=((self.n_owned, n_global), (self.n_owned, n_global)),
+                                  csr=(indptr.astype(PETSc.IntType), cols.astype(PETSc.IntType), vals),
+                                  comm=self.space.mesh.comm)
+        k.assemble()
+        return k
+
+    def slave_diagonal(self, extra: np.ndarray | None = None) -> PETSc.Mat:
+        """Diagonal matrix with 1 on owned slave rows (and on the local rows ``extra``), 0 elsewhere."""
+        n_global = self.space.dofmap.index_map.size_global * self.bs
+        diag = np.zeros(self.n_owned)
+        diag[self.owned_slaves] = 1.0
+        if extra is not None:
+            diag[np.asarray(extra, dtype=np.int64)] = 1.0
+        indptr = np.arange(self.n_owned + 1, dtype=PETSc.IntType)
+        cols = self._global(np.arange(self.n_owned)).astype(PETSc.IntType)
+        d = PETSc.Mat().createAIJ(size=((self.n_owned, n_global), (self.n_owned, n_global)),
+                                  csr=(indptr, cols, diag), comm=self.space.mesh.comm)
+        d.assemble()
+        return d
 
     def owned_nonslave_ones(self) -> np.ndarray:
         """(n_owned,) 1 on owned dofs that are not slaves, 0 on slaves."""
@@ -318,30 +376,53 @@ class FEMBackend:
         self.dofs = 3 * imv.size_global + imq.size_global
 
     def _forms(self):
+        """Viscous block, pressure coupling and scaled pressure mass (preconditioner) forms."""
         u, v = ufl.TrialFunction(self.V), ufl.TestFunction(self.V)
         p, q = ufl.TrialFunction(self.Q), ufl.TestFunction(self.Q)
         mu = fem.Constant(self.msh, PETSc.ScalarType(self.viscosity))
-        zero = fem.Constant(self.msh, PETSc.ScalarType(0.0))
         dx = ufl.dx
         # mu grad:grad equals the symmetric-gradient form for div-free fields with no-slip or
         # periodic boundaries, and decouples the velocity components for the AMG.
-        a = [[fem.form(mu * ufl.inner(ufl.grad(u), ufl.grad(v)) * dx), fem.form(-p * ufl.div(v) * dx)],
-             [fem.form(-q * ufl.div(u) * dx), fem.form(zero * p * q * dx)]]
-        pre = [[a[0][0], None], [None, fem.form(p * q / mu * dx)]]
-        return a, pre
+        a00 = fem.form(mu * ufl.inner(ufl.grad(u), ufl.grad(v)) * dx)
+        a01 = fem.form(-p * ufl.div(v) * dx)
+        m11 = fem.form(p * q / mu * dx)
+        return a00, a01, m11
 
     def _assemble(self) -> None:
-        a, pre = self._forms()
-        cons = [self.cv.mpc, self.cp.mpc]
-        bcs = self.bcs_v + self.bcs_pin_v + self.bcs_pin_p
-        self.A = dolfinx_mpc.create_matrix_nest(a, cons)
-        dolfinx_mpc.assemble_matrix_nest(self.A, a, cons, bcs)
+        """Constrained blocks A = K^T B K of the plain assembled blocks B.
+
+        K (a prolongation, ``_Constraint.prolongation``) maps the non-slave dofs to all dofs;
+        slave rows and columns of K^T B K vanish and get a unit diagonal in the diagonal
+        blocks (the pressure block is zero apart from those rows and the pinned dof).  We form
+        the products with PETSc instead of dolfinx_mpc's matrix assembly, whose rectangular
+        blocks came out wrong on gmsh meshes (A01 != A10^T, constant pressure not in the
+        kernel), while its constraint data and vector assembly are right.
+        """
+        a00, a01, m11 = self._forms()
+        bcs_u = self.bcs_v + self.bcs_pin_v
+        ku, kp = self.cv.prolongation(), self.cp.prolongation()
+        b00 = fem.petsc.assemble_matrix(a00, bcs=bcs_u)
+        b00.assemble()
+        a00_c = b00.PtAP(ku)
+        a00_c.axpy(1.0, self.cv.slave_diagonal(), structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
+        a00_c.setBlockSize(3) if a00_c.getBlockSize() != 3 else None
+        b01 = fem.petsc.assemble_matrix(a01, bcs=bcs_u + self.bcs_pin_p)
+        b01.assemble()
+        a01_c = ku.transposeMatMult(b01.matMult(kp))
+        a10_c = PETSc.Mat()
+        a01_c.transpose(a10_c)
+        a11_c = self.cp.slave_diagonal(extra=self.pin_p)
+        self.A = PETSc.Mat().createNest([[a00_c, a01_c], [a10_c, a11_c]], comm=self.comm)
         self.A.assemble()
         self.P = None
         if self.linear == "fieldsplit":
-            self.P = dolfinx_mpc.create_matrix_nest(pre, cons)
-            dolfinx_mpc.assemble_matrix_nest(self.P, pre, cons, bcs)
+            m = fem.petsc.assemble_matrix(m11, bcs=self.bcs_pin_p)
+            m.assemble()
+            p11 = m.PtAP(kp)
+            p11.axpy(1.0, self.cp.slave_diagonal(), structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
+            self.P = PETSc.Mat().createNest([[a00_c, None], [None, p11]], comm=self.comm)
             self.P.assemble()
+        self._blocks = (a00_c, a01_c, a10_c, a11_c)
         self.uh = fem.Function(self.Vm, name="velocity")
         self.ph = fem.Function(self.Qm, name="pressure")
         self._bu = fem.Function(self.Vm)
@@ -422,7 +503,7 @@ class FEMBackend:
         vertices = self.msh.geometry.x[gdofs]
         cell_dofs = self.V.dofmap.list.array.reshape(-1, self.V.dofmap.dof_layout.num_dofs)[:n_owned]
         self.quad = EnvelopeQuadrature(vertices, cell_dofs, self.lengths, self.degree)
-        self.n_blocks = self.V.dofmap.index_map.size_local + self.V.dofmap.index_map.num_ghosts
+        self.n_blocks = self.Vm.dofmap.index_map.size_local + self.Vm.dofmap.index_map.num_ghosts
 
     def _build_integration_vectors(self) -> None:
         """w_i = int phi_i dx for velocity and pressure, full (no constraint) and reduced (K^T w)."""

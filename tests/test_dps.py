@@ -390,3 +390,44 @@ def test_trajectory_does_not_depend_on_the_time_step():
     # different event grouping changes only the round-off, amplified by ~100 collisions
     np.testing.assert_allclose(finals[0][0], finals[1][0], rtol=0, atol=1e-8)
     np.testing.assert_allclose(finals[0][1], finals[1][1], rtol=0, atol=1e-8)
+
+
+def test_collision_through_the_lees_edwards_boundary_equals_one_inside():
+    """A pair colliding across y = 0 / Ly (through the sheared image) behaves like the same pair
+    inside the box: the linear flow is invariant under y -> y + Ly with the image's x shift and
+    +gamma Ly velocity, so the minimum-image separation must follow the same history."""
+    St, L = 1.0, 12.0
+    h = 1 / math.sqrt(2)
+    rel = np.array([[0.5 + math.sqrt(2) / 2, -h, 0.0], [-(0.5 + math.sqrt(2) / 2), h, 0.0]])  # x_A, x_B about the pair centre
+    seps = []
+    for centre_y, offset in ((L / 2, 0.0), (0.0, 3.7)):
+        box = PeriodicBox(size=[L, L, L], shear_rate=1.0, offset=offset)
+        pos = rel + np.array([L / 2, centre_y, L / 2])
+        vel = box.background_velocity(pos)
+        # the gap closes at relative speed 2 gamma h whatever the centre: same relative velocity
+        cfg = dps.DPSConfig(relaxation_time=St, dt=0.01, record_collisions=True)
+        out = []
+        res = dps.simulate(box, Particles(pos, [1.0, 1.0], velocities=vel), cfg, steps=300, sample_every=5,
+                           on_sample=lambda s, _: out.append(
+                               PeriodicBox(box.size, 1.0, s.offset).displacement(s.positions[1], s.positions[0])))
+        assert len(res.collision_log["t"]) == 1
+        seps.append((np.array(out), res.collision_log["t"][0]))
+    (a, ta), (b, tb) = seps
+    assert abs(ta - tb) < 1e-9  # same contact equation up to the round-off of the shifted coordinates
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+    assert np.ptp(b[:, 1]) > 0.5  # the spheres separated in y: the test saw the rebound
+
+
+def test_demo_smoke_runs_and_checks_the_physics(tmp_path):
+    """demos/dps_shear.py --smoke: writes its summary and figure; its own assertion (T within 30%
+    of eq 3-35 in the ignited case) must hold."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "demos" / "dps_shear.py"
+    spec = importlib.util.spec_from_file_location("dps_shear_demo", path)
+    demo = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(demo)
+    summary = demo.run(tmp_path, smoke=True)
+    assert (tmp_path / "results.json").is_file() and (tmp_path / "granular_temperature.png").is_file()
+    assert {row["St"] for row in summary["table"]} == {1.0, 5.0}

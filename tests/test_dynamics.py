@@ -7,7 +7,6 @@ import sys
 import time
 
 import numpy as np
-import pytest
 
 from fcmfem.cli import main
 from fcmfem.dynamics import FCMModel, integrate, read_trajectory

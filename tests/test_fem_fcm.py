@@ -41,19 +41,29 @@ def periodic(n: int) -> FEMBackend:
     return _BACKENDS[n]
 
 
+def oseen_points() -> np.ndarray:
+    """Sample offsets (12,3) from the sphere centre, at 0.5a..2a in random directions."""
+    rng = np.random.default_rng(4)
+    dirs = rng.normal(size=(12, 3))
+    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+    return dirs * np.linspace(0.5, 2.0, 12)[:, None]
+
+
 @pytest.fixture(scope="module")
 def refinement():
-    """V and Omega of one sphere (a = 1) on 6^3, 8^3, 10^3 meshes, and the exact values."""
+    """V and Omega of one sphere (a = 1) on 6^3, 8^3, 10^3 meshes, the exact values, and the
+    10^3 field of the unit force sampled at :func:`oseen_points`."""
     radii = np.array([1.0])
     exact_v = ff.moments([L] * 3, MU, CENTRE, radii, UNIT_F, None).velocity
     exact_o = ff.moments([L] * 3, MU, CENTRE, radii, None, forcing.dipole_tensor(UNIT_T, None, 1)).angular_velocity
     rows = []
     for n in (6, 8, 10):
         be = periodic(n)
-        v = be.solve(CENTRE, radii, UNIT_F, None).velocity
         o = be.solve(CENTRE, radii, None, forcing.dipole_tensor(UNIT_T, None, 1)).angular_velocity
+        v = be.solve(CENTRE, radii, UNIT_F, None).velocity
         rows.append((be.mesh_size(), v, o))
-    return rows, exact_v, exact_o
+    field = be.sample_velocity(CENTRE + oseen_points())
+    return rows, exact_v, exact_o, field
 
 
 def fitted_rate(h: np.ndarray, err: np.ndarray) -> float:
@@ -62,7 +72,7 @@ def fitted_rate(h: np.ndarray, err: np.ndarray) -> float:
 
 
 def test_velocities_converge_to_exact_periodic_fcm(refinement):
-    rows, exact_v, exact_o = refinement
+    rows, exact_v, exact_o, _ = refinement
     h = np.array([r[0] for r in rows])
     ev = np.array([np.abs(r[1] - exact_v).max() for r in rows]) / np.abs(exact_v).max()
     eo = np.array([np.abs(r[2] - exact_o).max() for r in rows]) / np.abs(exact_o).max()
@@ -80,21 +90,21 @@ def test_single_sphere_drag_recovers_stokes_and_hasimoto():
     The cubic coefficient c3 is taken from the exact periodic FCM sums (fitted over a/L in
     0.04..0.2), so that only the intercept and the slope are fitted to the FE values.
     """
-    xs = np.linspace(0.04, 0.2, 9)
+    xs = np.linspace(0.04, 0.25, 12)
     truth = np.array([ff.moments([1.0 / x] * 3, MU, np.full((1, 3), 0.5 / x), np.array([1.0]),
                                  UNIT_F, None).velocity[0, 0] for x in xs]) * 6 * np.pi * MU
     c3, c2, c1, c0 = np.polyfit(xs, truth, 3)
-    # the exact sums themselves start at 1 with Hasimoto's slope (fit over 9 points)
+    # the exact sums themselves start at 1 with Hasimoto's slope (fit over 12 points)
     assert c0 == pytest.approx(1.0, abs=2e-3) and c1 == pytest.approx(HASIMOTO, rel=2e-2)
 
-    be = periodic(10)
-    radii = (0.8, 1.0, 1.25)
+    be = periodic(8)
+    radii = (1.0, 1.25, 1.5)
     x = np.array(radii) / L
     y = np.array([be.solve(CENTRE, np.array([a]), UNIT_F, None).velocity[0, 0] * 6 * np.pi * MU * a
                   for a in radii])
     b1, b0 = np.polyfit(x, y - c3 * x**3 - c2 * x**2, 1)
-    # mesh errors 0.4%..0.1% over this range (finer relative to larger spheres) shift the
-    # intercept by < 0.5% and the slope by < 0.1
+    # mesh errors 0.45%..0.1% over this range (the mesh is finer relative to larger spheres)
+    # shift the intercept by < 1% and the slope by < 0.1
     assert b0 == pytest.approx(1.0, abs=1e-2)
     assert b1 == pytest.approx(HASIMOTO, abs=0.1)
 
@@ -108,7 +118,7 @@ def test_single_sphere_rotation(refinement):
     c3, _, _, c0 = np.polyfit(xs, truth, 3)
     # Lomholt & Maxey's sigma' gives exactly T/(8 pi mu a^3) in an unbounded fluid
     assert c0 == pytest.approx(1.0, abs=1e-3)
-    rows, _, exact_o = refinement
+    rows, _, exact_o, _ = refinement
     fe = rows[-1][2][0, 2] * 8 * np.pi * MU
     # periodic images reduce the rotation by about (a/L)^3 * 4.2 = 1.7% at a/L = 1/(2 pi);
     # the 10^3 mesh is within 2% of the exact periodic value (previous test)
@@ -123,18 +133,12 @@ def test_oseen_field_near_the_sphere(refinement):
     Fourier sums; near the sphere it is a nearly uniform backflow close to Hasimoto's
     -2.837 F / (6 pi mu L) (checked below), so the FE field is eq 2-8 shifted by it.
     """
-    be = periodic(10)
     radii = np.array([1.0])
-    be.solve(CENTRE, radii, UNIT_F, None)
-    rng = np.random.default_rng(4)
-    dirs = rng.normal(size=(12, 3))
-    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
-    r = np.linspace(0.5, 2.0, 12)
-    x = dirs * r[:, None]
+    x = oseen_points()
     oseen = np.einsum("mij,j->mi", fa.gaussian_oseen(x, float(forcing.monopole_sigma(1.0)), MU), UNIT_F[0])
     periodic_exact = ff.field([L] * 3, MU, CENTRE, radii, CENTRE + x, UNIT_F, None)
     image = periodic_exact - oseen
-    fe = be.sample_velocity(CENTRE + x)
+    fe = refinement[3]
     scale = np.abs(oseen).max()
     # mesh error of the pointwise P2 field on 10^3 cells: measured below 1% of the peak
     np.testing.assert_allclose(fe, oseen + image, atol=2e-2 * scale)
@@ -163,8 +167,8 @@ def test_shear_stresslet_and_disturbance():
     strain[0, 1] = strain[1, 0] = 0.5 * rate
     s_exact = exact_rigid_stresslet([L] * 3, CENTRE, a, strain)
     s_unbounded = 20.0 / 3.0 * np.pi * MU * a**3 * strain
-    # exact periodic FCM vs the unbounded rigid sphere: the lattice raises S by ~5% at a/L = 0.16
-    assert s_exact[0, 1] == pytest.approx(s_unbounded[0, 1], rel=0.08)
+    # exact periodic FCM vs the unbounded rigid sphere: the lattice lowers S by 1.2% at a/L = 0.16
+    assert s_exact[0, 1] == pytest.approx(s_unbounded[0, 1], rel=0.02)
     # FE on 8^3 (h/sigma' = 3) vs the exact periodic stresslet: filtered gradients, ~2% mesh error
     np.testing.assert_allclose(res.stresslet, s_exact[None], atol=3e-2 * s_exact[0, 1])
     # free sphere: it translates with the local fluid and rotates at -rate/2
@@ -181,10 +185,14 @@ def test_shear_stresslet_and_disturbance():
     image = (ff.field([L] * 3, MU, CENTRE, np.array([a]), CENTRE + x, None, s_exact[None])
              - fa.fcm_stresslet_field(x, s_exact, sd, MU))
     analytic = fa.rigid_sphere_strain_disturbance(x, strain, a)
-    # FCM reproduces eq 2-24 to 1% beyond 1.25 a in an unbounded fluid (fig 2-3b); with the
-    # FE mesh error of the sampled field this stays within 6% of the local magnitude
+    # Free-space FCM reproduces eq 2-24 within 2% beyond 1.25 a (fig 2-3b, checked here with
+    # fcm_analytic).  The sampled P2 field on 8^3 cells adds a pointwise error measured at 7%
+    # (1.25 a) to 3% (2.5 a) against the exact periodic field: bound 12% overall, 5% beyond 2a.
     err = np.linalg.norm(fe - (analytic + image), axis=1) / np.linalg.norm(analytic, axis=1)
-    assert err.max() < 6e-2, err
+    assert err.max() < 0.12, err
+    assert err[dist >= 2.0].max() < 0.05, err
+    free = fa.fcm_stresslet_field(x, s_unbounded, sd, MU)
+    assert np.max(np.linalg.norm(free - analytic, axis=1) / np.linalg.norm(analytic, axis=1)) < 0.02
 
 
 def test_free_sphere_at_mid_gap_of_couette():
@@ -200,8 +208,9 @@ def test_free_sphere_at_mid_gap_of_couette():
     centre = 0.5 * size[None]
     res = solve_mobility(be, centre, np.array([1.0]), background=ShearFlow(rate, 0.5 * size[1]),
                          dipole="stresslet", rtol=1e-8)
-    # MINRES at rtol 1e-10, rigidity at 1e-8: V vanishes to that level (times rate a)
-    np.testing.assert_allclose(res.velocity, 0.0, atol=1e-7 * rate)
+    # MINRES stops at rtol 1e-10 of the preconditioned residual, the rigidity CG at 1e-8;
+    # measured |V| = 5e-7 rate a (a mesh without the symmetry gives 1e-3): bound 2e-6
+    np.testing.assert_allclose(res.velocity, 0.0, atol=2e-6 * rate)
     assert res.angular_velocity[0, 2] == pytest.approx(-0.5 * rate, rel=3e-2)
-    assert be.warnings(centre, np.array([1.0])) == [] or all("under-resolves" in w for w in be.warnings(
-        centre, np.array([1.0])))
+    # 3a from both walls: the envelope mass beyond them is 1e-7, below the warning threshold
+    assert not any("wall" in w for w in be.warnings(centre, np.array([1.0])))

@@ -187,3 +187,45 @@ def test_report_and_fields(periodic_iterative, tmp_path):
     be.write_fields(tmp_path / "fields.xdmf")
     assert (tmp_path / "fields.xdmf").stat().st_size > 0 and (tmp_path / "fields.h5").stat().st_size > 0
     assert be.mesh_size() == pytest.approx(np.sqrt(3) * L / 5)
+
+
+def _couette_gmsh(tmp_path_factory):
+    """Run meshes/couette_graded.py as a user would; return the .msh path."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "meshes" / "couette_graded.py"
+    path = tmp_path_factory.mktemp("mesh") / "couette.msh"
+    cmd = [sys.executable, str(script), "--size", "6", "3", "6", "--h-bulk", "1.2", "--h-wall", "0.6",
+           "--grading", "0.3", "--point", "3", "1.5", "3", "--h-point", "0.5", "--out", str(path)]
+    subprocess.run(cmd, check=True, capture_output=True, timeout=120)
+    return path
+
+
+@pytest.fixture(scope="module")
+def couette_gmsh(tmp_path_factory):
+    """A graded, point-refined gmsh Couette mesh (1.7k tetrahedra) with LU."""
+    return FEMBackend("couette", [6.0, 3.0, 6.0], 1.0, mesh=str(_couette_gmsh(tmp_path_factory)), linear="lu")
+
+
+def test_gmsh_mesh_periodic_nodes_match(couette_gmsh):
+    """Every slave dof on x = Lx or z = Lz has one master with coefficient 1: nodes coincide."""
+    c = couette_gmsh.cv
+    assert c.owned_slaves.size > 0
+    assert np.unique(c.k_slave).size == c.k_slave.size
+    np.testing.assert_allclose(c.k_coeff, 1.0, atol=1e-12)
+    # graded towards the walls and the refinement point: cells there are smaller than in the bulk
+    assert couette_gmsh.mesh_size() > 1.0
+
+
+def test_gmsh_couette_exact_and_symmetric(couette_gmsh):
+    be = couette_gmsh
+    be.solve_moving_walls(1.0)
+    pts = np.random.default_rng(5).random((25, 3)) * be.size
+    expected = np.zeros_like(pts)
+    expected[:, 0] = pts[:, 1] - 1.5
+    # LU: exact to rounding on an unstructured mesh too
+    np.testing.assert_allclose(be.sample_velocity(pts), expected, atol=1e-10)
+    m = mobility_matrix(be, np.array([[0.3, 1.5, 3.0], [3.0, 1.0, 5.8]]), np.array([0.6, 0.5]))
+    np.testing.assert_allclose(m, m.T, atol=1e-10 * np.abs(m).max())

@@ -67,7 +67,8 @@ DOMAINS = [
     ("periodic-no-shift", PeriodicBox(size=[10.0, 10.0, 10.0]), 1.7),
     ("periodic-LE-generic", PeriodicBox(size=[13.0, 9.5, 11.0], shear_rate=2.0, offset=4.1234567), 2.3),
     ("periodic-LE-irrational", PeriodicBox(size=[10.0, 10.0, 10.0], offset=10.0 * (math.sqrt(2) - 1)), 1.9),
-    ("periodic-LE-cell-multiple", PeriodicBox(size=[12.0, 8.0, 9.0], offset=4.0), 2.0),
+    ("periodic-LE-cell-multiple", PeriodicBox(size=[12.0, 8.0, 9.0], offset=4.0), 1.9),  # 6 cells, shift 2
+    ("periodic-3cells-LE", PeriodicBox(size=[7.0, 7.0, 7.0], offset=3.1), 2.2),
     ("periodic-LE-near-Lx", PeriodicBox(size=[10.0, 10.0, 10.0], offset=10.0 - 1e-9), 2.0),
     ("periodic-small-2cells", PeriodicBox(size=[4.1, 4.3, 4.05], offset=1.37), 2.0),
     ("periodic-small-LE-half", PeriodicBox(size=[5.0, 4.5, 6.0], offset=2.5), 2.2),
@@ -265,7 +266,8 @@ def test_overlaps_in_a_box_too_small_for_the_cell_list():
 
 def test_species_radii_counts_and_volume_fraction():
     box = PeriodicBox(size=[20.0, 20.0, 20.0])
-    radii, species = species_radii(box, [{"radius": 1.0, "volume_fraction": 0.1}, {"radius": 2.0, "volume_fraction": 0.2}])
+    spec = [{"radius": 1.0, "volume_fraction": 0.1}, {"radius": 2.0, "volume_fraction": 0.2}]
+    radii, species = species_radii(box, spec)
     n1 = round(0.1 * 8000 / (4 / 3 * math.pi))
     n2 = round(0.2 * 8000 / (4 / 3 * math.pi * 8))
     assert np.sum(species == 0) == n1 and np.sum(species == 1) == n2

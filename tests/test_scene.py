@@ -1,6 +1,5 @@
 """Scene validation and the CLI's handling of bad input (CONTRACT.md: exit 2, one line each)."""
 
-import json
 import subprocess
 import sys
 
@@ -8,7 +7,7 @@ import numpy as np
 import pytest
 
 from fcmfem.cli import main
-from fcmfem.scene import SceneError, apply_override, load_scene
+from fcmfem.scene import apply_override, load_scene
 
 BASE = """
 name = "t"

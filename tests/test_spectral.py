@@ -421,7 +421,7 @@ def test_fields_and_report():
     u = be.velocity_field()
     x = be.grid_points()
     assert u.shape == (3, 16, 18, 20) and x.shape == (16, 18, 20, 3)
-    assert np.abs(u.mean(axis=(1, 2, 3))).max() < 1e-15 * np.abs(u).max() * u[0].size  # k = 0 removed
+    assert np.abs(u.mean(axis=(1, 2, 3))).max() < 1e-13 * np.abs(u).max()  # k = 0 removed: zero mean
     idx = np.random.default_rng(0).integers(0, [16, 18, 20], (25, 3))
     sampled = be.sample_velocity(x[idx[:, 0], idx[:, 1], idx[:, 2]])
     # trigonometric interpolation is exact at the grid points

@@ -1,0 +1,211 @@
+# # Agitation of inertial spheres in simple shear (thesis chapter 3)
+#
+# Spheres of radius $a$ at volume fraction $\phi$ in the undisturbed shear
+# $\mathbf{u} = \gamma\,(y - L/2)\,\mathbf{e}_x$ feel only the Stokes drag and hard-sphere
+# collisions (Discrete Particle Simulation, eqs 3-39 and 3-40),
+#
+# $$ \frac{d\mathbf{v}}{dt} = -\frac{\mathbf{v} - \mathbf{u}(\mathbf{x})}{\tau_p}, \qquad
+#    \mathbf{v}_A' = \mathbf{v}_A + \tfrac{1+e}{2}(\mathbf{g}\cdot\mathbf{k})\mathbf{k}, \quad
+#    \mathbf{v}_B' = \mathbf{v}_B - \tfrac{1+e}{2}(\mathbf{g}\cdot\mathbf{k})\mathbf{k}, $$
+#
+# in a periodic box with Lees-Edwards images.  Time is in units of $1/\gamma$, length of $a$, so the
+# Stokes number $St = \gamma\tau_p$ and the volume fraction fix the state.  The flights between
+# collisions are exact and every contact is found (see `fcmfem/dps.py`).
+#
+# The measured granular temperature $T = T_{ii}/3$ of the velocity fluctuations about the local
+# fluid velocity is compared with the kinetic theory of the ignited state (eq 3-35, Sangani et al.
+# 1996) and the quenched state (eq 3-52, Tsao & Koch 1995), as in the thesis's figs 3-7 and 3-10:
+# the ignited theory holds where $\tau_p \gg \tau_c$ (St = 5, 10), the quenched one for weakly
+# agitated, dilute suspensions (St = 1).
+#
+# Parameters: St in {1, 3.5, 5, 10}, phi in {0.05, 0.10, 0.15, 0.20, 0.30}, N = 500 spheres
+# (the box follows from N and phi), e = 1; spheres start on the streamlines (thesis section 3.4),
+# (change any with `--set n=300`, `--set "stokes=[5.0, 10.0]"`)
+# warm up for max(5 St, 20) strain units and average over as many again.
+#
+#     /usr/bin/python3 demos/dps_shear.py --out out/dps-shear          # the study, ~10 minutes on one core
+#     /usr/bin/python3 demos/dps_shear.py --smoke --out out/dps-smoke  # seconds (CI)
+#     fcmfem demo dps-shear [--smoke]
+#
+# It writes `results.json` (every case: T_ij, T, theory, collision frequency, stresses, D22, D33),
+# `granular_temperature.png` (T against phi and St with the theory curves) and
+# `time_series.png`, and ends by asserting that the ignited cases agree with eq 3-35.
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from fcmfem import dps, theory  # noqa: E402
+from fcmfem.output import jsonable, write_json_atomic  # noqa: E402
+from fcmfem.particles import Particles, PeriodicBox, random_positions  # noqa: E402
+from fcmfem.scene import SceneError  # noqa: E402
+
+NAME = "dps-shear"
+log = logging.getLogger(NAME)
+
+# ## Parameters
+
+
+def parameters(smoke: bool) -> dict:
+    """The study grid: full, or the small smoke version."""
+    if smoke:
+        return {"stokes": [1.0, 5.0], "phi": [0.15], "n": 150, "warm": 20.0, "average": 10.0}
+    return {"stokes": [1.0, 3.5, 5.0, 10.0], "phi": [0.05, 0.10, 0.15, 0.20, 0.30], "n": 500,
+            "warm": None, "average": None}
+
+
+# ## One simulation
+
+
+def run_case(St: float, phi: float, n: int, warm: float | None, average: float | None, seed: int = 1) -> dict:
+    """Sheared DPS at (St, phi) with n spheres (a = 1, gamma = 1); returns measured and theory values."""
+    a, gamma = 1.0, 1.0
+    side = (n * 4.0 / 3.0 * math.pi * a**3 / phi) ** (1.0 / 3.0)
+    box = PeriodicBox(size=[side] * 3, shear_rate=gamma)
+    radii = np.full(n, a)
+    pos = random_positions(box, radii, seed=seed)
+    parts = Particles(pos, radii)  # velocities None: on the streamlines, as in the thesis
+    warm = max(5.0 * St, 20.0) if warm is None else warm
+    average = max(5.0 * St, 20.0) if average is None else average
+    cfg = dps.config_from_parameters(gamma, stokes_number=St, restitution=1.0)
+    cfg.warmup = warm
+    state = dps.initial_state(box, parts, cfg)
+    steps = int(math.ceil((warm + average) / state.dt))
+    sample_every = max(1, int(round(0.25 / state.dt)))
+    t0 = time.perf_counter()
+    res = dps.simulate(box, parts, cfg, steps=steps, sample_every=sample_every, state=state)
+    wall = time.perf_counter() - t0
+    st = res.statistics
+    T = st["granular_temperature"] / (gamma * a) ** 2
+    T_ig = theory.ignited_temperature(St, phi)
+    T_q = theory.quenched_temperature(St, phi)
+    tau_c = st["collision_time"]
+    log.info("St=%g phi=%.2f: T=%.4g (ignited %.4g, quenched %.4g) in %.1f s", St, phi, T, T_ig, T_q, wall)
+    return {
+        "St": St, "phi": phi, "phi_actual": st["volume_fraction"], "n": n, "dt": state.dt, "steps": steps,
+        "T": T, "Tij": st["T"] / (gamma * a) ** 2, "T_ignited": T_ig, "T_quenched": T_q,
+        "Tij_ignited": theory.ignited_kinetic_stress(St, phi), "Tij_quenched": theory.quenched_kinetic_stress(St, phi),
+        "tau_p_over_tau_c": St / gamma / tau_c if tau_c else None,
+        "collision_frequency": st["collision_frequency"], "collisional_stress": st["collisional_stress"],
+        "kinetic_stress": st["kinetic_stress"], "D22": st["D22"], "D33": st["D33"],
+        "time_series": st["time_series"], "wall_s": wall, "warnings": res.warnings,
+    }
+
+
+# ## Figures
+
+
+def plot(cases: list[dict], out: Path) -> list[str]:
+    """granular_temperature.png (figs 3-7/3-10) and time_series.png; returns the file names."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    markers = {1.0: "o", 3.5: "s", 5.0: "*", 10.0: "^"}
+    colors = {1.0: "C0", 3.5: "C1", 5.0: "C2", 10.0: "C3"}
+    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    phis = np.linspace(0.02, 0.32, 61)
+    for St in sorted({c["St"] for c in cases}):
+        col = colors.get(St, "k")
+        ax.semilogy(phis, [theory.ignited_temperature(St, p) for p in phis], "-", color=col,
+                    label=f"St={St:g}: ignited, eq 3-35")
+        if St <= 3.5:
+            ax.semilogy(phis, [theory.quenched_temperature(St, p) for p in phis], "-.", color=col,
+                        label=f"St={St:g}: quenched, eq 3-52")
+        mine = [c for c in cases if c["St"] == St]
+        ax.semilogy([c["phi"] for c in mine], [c["T"] for c in mine], markers.get(St, "x"), color=col,
+                    ms=8, mfc="none" if St != 5.0 else col, label=f"St={St:g}: DPS")
+    ax.set_xlabel(r"volume fraction $\phi$")
+    ax.set_ylabel(r"granular temperature $T/(\gamma a)^2$")
+    ax.set_title("Agitation of inertial spheres in shear (thesis figs 3-7, 3-10)")
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(out / "granular_temperature.png", dpi=120)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for c in cases:
+        ts = c["time_series"]
+        ax.semilogy(ts["t"][1:], np.asarray(ts["granular_temperature"][1:]), lw=0.8,
+                    label=f"St={c['St']:g}, phi={c['phi']:.2f}")
+    ax.set_xlabel(r"strain $\gamma t$")
+    ax.set_ylabel(r"$T/(\gamma a)^2$")
+    ax.legend(fontsize=6, ncol=3)
+    fig.tight_layout()
+    fig.savefig(out / "time_series.png", dpi=120)
+    plt.close(fig)
+    return ["granular_temperature.png", "time_series.png"]
+
+
+# ## Run and check
+
+
+def apply_overrides(par: dict, overrides) -> dict:
+    """KEY=VALUE overrides of the study parameters, e.g. "n=300" or "stokes=[5, 10]"."""
+    import ast
+
+    problems = []
+    for item in overrides:
+        key, _, value = item.partition("=")
+        key = key.strip()
+        try:
+            if key not in par:
+                raise ValueError
+            par[key] = ast.literal_eval(value.strip())
+        except (ValueError, SyntaxError):
+            problems.append(f"--set {item}: expected KEY=VALUE with KEY in {sorted(par)} and a Python literal value")
+    if problems:
+        raise SceneError(problems)
+    return par
+
+
+def run(out: Path, smoke: bool = False, overrides: list[str] = ()) -> dict:
+    """Run the study (or its smoke version), write results.json and figures into out; returns the summary.
+
+    overrides: "KEY=VALUE" for the keys of ``parameters`` (stokes, phi, n, warm, average).
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    par = apply_overrides(parameters(smoke), overrides)
+    t0 = time.perf_counter()
+    cases = [run_case(St, phi, par["n"], par["warm"], par["average"])
+             for St in par["stokes"] for phi in par["phi"]]
+    figures = plot(cases, out)
+    table = [{k: c[k] for k in ("St", "phi", "T", "T_ignited", "T_quenched", "tau_p_over_tau_c",
+                                "collision_frequency", "D22", "D33", "wall_s")} for c in cases]
+    summary = {"name": NAME, "smoke": smoke, "parameters": par, "table": table, "cases": cases,
+               "figures": figures, "wall_s": time.perf_counter() - t0}
+    write_json_atomic(out / "results.json", jsonable(summary))
+    for row in table:
+        log.info("St=%4.1f phi=%.2f  T=%10.4g  ignited=%10.4g  quenched=%10.4g", row["St"], row["phi"], row["T"],
+                 row["T_ignited"], row["T_quenched"])
+
+    # Physics check: where the theory applies (tau_p >> tau_c, the ignited state) the measured
+    # agitation agrees with eq 3-35 within 30% (thesis fig 3-7 shows agreement to the symbol
+    # size; 30% covers the statistics of a few hundred spheres and finite runs).  The quenched
+    # St = 1 cases lie far below the ignited prediction at low phi.
+    ignited = [c for c in cases if c["St"] >= 5.0 and c["phi"] >= 0.1]
+    for c in ignited:
+        assert 0.7 < c["T"] / c["T_ignited"] < 1.3, f"St={c['St']} phi={c['phi']}: T={c['T']:.3g} vs {c['T_ignited']:.3g}"
+    return summary
+
+
+if __name__ == "__main__":
+    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
+    parser = argparse.ArgumentParser(description="Granular temperature of sheared inertial spheres (DPS)")
+    parser.add_argument("--smoke", action="store_true", help="small, seconds-long version")
+    parser.add_argument("--out", default=f"out/demo-{NAME}")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a study parameter, e.g. --set n=300 --set 'stokes=[5.0]'")
+    args = parser.parse_args()
+    run(Path(args.out), smoke=args.smoke, overrides=args.overrides)
