@@ -4,7 +4,8 @@ Scene: one sphere (a = 1, unit force along x) in a triply periodic box of side 2
 DESIGN.md prototype.  For each n^3 mesh and configuration the table gives the set-up time
 (assembly, AMG hierarchy or factorisation), the time of a repeated solve (median of a few
 solves with the particle moved, so each is a fresh right-hand side), the Krylov iterations,
-the cost per dof, and the error of V against the exact periodic FCM value (Fourier sums), so
+the part of it spent in the linear solve (linear_s; the rest is spreading and filtering on the
+envelope's quadrature points), the cost per dof of the whole solve, and the error of V against the exact periodic FCM value (Fourier sums), so
 that speed is never read without accuracy.
 
 Configurations:
@@ -54,7 +55,7 @@ def measure(n: int, name: str, repeats: int, rtol: float, comm) -> dict:
     setup = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
     radii, force = np.array([1.0]), np.array([[1.0, 0.0, 0.0]])
     centre = np.array([[L / 2 + 0.3, L / 2 + 0.1, L / 2 - 0.2]])
-    times, its = [], []
+    times, its, linear_times = [], [], []
     for k in range(repeats + 1):
         pos = centre + 0.05 * k
         t = time.perf_counter()
@@ -63,10 +64,12 @@ def measure(n: int, name: str, repeats: int, rtol: float, comm) -> dict:
         if k > 0:  # the first solve also builds the quadrature rule cache
             times.append(dt)
             its.append(be.stats.iterations)
+            linear_times.append(comm.allreduce(be.stats.seconds, op=MPI.MAX))
     exact = fourier_fcm.moments([L] * 3, 1.0, pos, radii, force, None).velocity
     err = float(np.abs(m.velocity - exact).max() / np.abs(exact).max())
     solve = statistics.median(times)
     return {"n": n, "config": name, "dofs": be.dofs, "setup_s": setup, "solve_s": solve,
+            "linear_s": statistics.median(linear_times),
             "its": int(statistics.median(its)), "us_per_dof": 1e6 * solve / be.dofs, "V_error": err,
             "h": be.mesh_size()}
 
@@ -88,7 +91,7 @@ def main(argv=None) -> None:
     say = print if comm.rank == 0 else (lambda *x, **k: None)
     say(f"# FE Stokes solver benchmark, {comm.size} process(es), periodic box 2 pi, a = 1, rtol {a.rtol:g}")
     say(f"{'n':>3} {'config':>10} {'dofs':>8} {'h':>6} {'setup_s':>8} {'solve_s':>8} {'its':>5} "
-        f"{'us/dof':>7} {'V_error':>8}")
+        f"{'linear_s':>8} {'us/dof':>7} {'V_error':>8}")
     for n in cells:
         for name in a.configs:
             if name == "lu" and n > lu_max:
@@ -97,7 +100,7 @@ def main(argv=None) -> None:
             r = measure(n, name, a.repeats, a.rtol, comm)
             rows.append(r)
             say(f"{r['n']:3d} {r['config']:>10} {r['dofs']:8d} {r['h']:6.3f} {r['setup_s']:8.2f} {r['solve_s']:8.3f} "
-                f"{r['its']:5d} {r['us_per_dof']:7.1f} {r['V_error']:8.1e}", flush=True)
+                f"{r['its']:5d} {r['linear_s']:8.3f} {r['us_per_dof']:7.1f} {r['V_error']:8.1e}", flush=True)
     say("\n# ratios measured in this run (time per repeated solve)")
     for n in cells:
         by = {r["config"]: r for r in rows if r["n"] == n}

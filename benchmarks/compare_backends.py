@@ -87,6 +87,7 @@ def main() -> None:
     spec = SpectralBackend([LENGTH] * 3, VISCOSITY, (args.grid,) * 3)
     for w in spec.warnings(POSITIONS, RADII):
         print("spectral warning:", w)
+    spec.solve(POSITIONS, RADII, FORCE, None)  # numba compilation (or cache load) out of the timing
     ref, t_spec = solve_scene(spec)
     s = args.field_stride
     points = spec.grid_points()[::s, ::s, ::s].reshape(-1, 3)

@@ -184,17 +184,28 @@ class EnvelopeQuadrature:
         v0 = self.vertices[cells, 0, :]
         return v0[:, None, :] + np.einsum("cij,qj->cqi", self.jacobian[cells], rule.points)
 
-    def image_shifts(self, cutoff: float) -> np.ndarray:
-        """Lattice shifts (S,3) of the images a displacement's minimum image may need within cutoff."""
-        per_axis = []
-        for length in self.lengths:
-            if length > 0 and cutoff > 0.5 * length:
-                if cutoff >= 1.5 * length:
-                    raise ValueError(f"envelope cutoff {cutoff:.3g} exceeds 1.5 periods ({length:.3g})")
-                per_axis.append((-length, 0.0, length))
-            else:
-                per_axis.append((0.0,))
-        return np.array(list(itertools.product(*per_axis)))
+    def images(self, pid: np.ndarray, d0: np.ndarray, cutoff: float) -> tuple[np.ndarray, np.ndarray]:
+        """Every image displacement within ``cutoff`` of minimum-image displacements d0 (P,3).
+
+        Along a periodic axis with cutoff > L/2 a point may also see the image one period
+        further: only the points with |d0_a| > L - cutoff get that extra copy.  Returns the
+        point ids and displacements of all images (the minimum ones first).
+        """
+        pid_out, d_out = [pid], [d0]
+        for a, length in enumerate(self.lengths):
+            if length <= 0 or cutoff <= 0.5 * length:
+                continue
+            if cutoff >= 1.5 * length:
+                raise ValueError(f"envelope cutoff {cutoff:.3g} exceeds 1.5 periods ({length:.3g})")
+            pid_all, d_all = np.concatenate(pid_out), np.concatenate(d_out)
+            for sign in (-1.0, 1.0):
+                # d0_a > L - cutoff -> image at d0_a - L (sign +1), d0_a < -(L - cutoff) -> d0_a + L
+                sel = sign * d_all[:, a] < -(length - cutoff)
+                shifted = d_all[sel].copy()
+                shifted[:, a] += sign * length
+                pid_out.append(pid_all[sel])
+                d_out.append(shifted)
+        return np.concatenate(pid_out), np.concatenate(d_out)
 
     def pairs(self, positions: np.ndarray, env: forcing.Envelopes, quadrature_degree: int,
               candidates: list[np.ndarray] | None = None) -> PairSet:
@@ -221,13 +232,11 @@ class EnvelopeQuadrature:
             d0 = pts[local] - positions[n]  # (c,Q,3)
             d0[..., per] -= self.lengths[per] * np.round(d0[..., per] / self.lengths[per])
             pid = (local[:, None] * nq + np.arange(nq)[None, :]).reshape(-1)
-            d0 = d0.reshape(-1, 3)
-            for shift in self.image_shifts(env.cutoff[n]):
-                d = d0 + shift
-                keep = np.einsum("pi,pi->p", d, d) < env.cutoff[n] ** 2
-                point_l.append(pid[keep])
-                d_l.append(d[keep])
-                part_l.append(np.full(int(keep.sum()), n, dtype=np.int64))
+            pid, d = self.images(pid, d0.reshape(-1, 3), float(env.cutoff[n]))
+            keep = np.einsum("pi,pi->p", d, d) < env.cutoff[n] ** 2
+            point_l.append(pid[keep])
+            d_l.append(d[keep])
+            part_l.append(np.full(int(keep.sum()), n, dtype=np.int64))
         if point_l:
             point = np.concatenate(point_l)
             d = np.concatenate(d_l)

@@ -98,11 +98,12 @@ def single_sphere_moments(length: float, n: int, pos, force, torque, a: float = 
 # ---------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("parallel", [False, True])
-def test_kernels_equal_forcing_definition(parallel):
+@pytest.mark.parametrize("parallel, small_box", [(False, False), (True, False), (False, True)])
+def test_kernels_equal_forcing_definition(parallel, small_box):
+    """small_box: the cutoff (6 sigma = 3.7) exceeds half the box; the stencil is the minimum image."""
     rng = np.random.default_rng(3)
-    size = np.array([38.0, 22.0, 24.0])
-    be = SpectralBackend(size, MU, (76, 44, 46), workers=2)  # dx = 0.5: 4 x 2 blocks of 19 points
+    size = np.array([7.0, 6.0, 6.5]) if small_box else np.array([38.0, 22.0, 24.0])
+    be = SpectralBackend(size, MU, (14, 12, 13) if small_box else (76, 44, 46), workers=2)  # dx = 0.5
     n = 16
     pos = be._wrap(rng.uniform(-0.2, 1.2, (n, 3)) * size)  # some outside the box: wrapped
     radii = rng.choice([0.8, 1.1], n)  # bidisperse
@@ -111,6 +112,7 @@ def test_kernels_equal_forcing_definition(parallel):
     dipole = rng.normal(size=(n, 3, 3))
     gs = -dipole / env.sigma_dipole[:, None, None] ** 2
     if parallel:  # the coloured path is exercised, with two blocks of one colour side by side
+        # (block width 2 (ceil(cutoff/dx) + 1) + 1 = 19 points for the 6 sigma = 3.7 cutoff)
         assert be._blocks(pos, env.cutoff.max()).colors.shape == (4, 2)
     grid = be.spread_to_grid(pos, env, force, gs, parallel=parallel).copy()
 
@@ -184,8 +186,8 @@ def test_exponential_grid_convergence():
     # the exponent holds up to an algebraic prefactor, which shifts a fit over n = 10..16 by ~20%
     assert rate_v == pytest.approx(predicted_v, rel=0.3)
     assert rate_w == pytest.approx(predicted_w, rel=0.3)
-    # 16 points on 2 pi a (sigma/dx = 1.44) already give V to 1e-6 ... and at most the 6-sigma
-    # truncation floor (1e-8) separates the spectral limit from the analytic value
+    # 16 points on 2 pi a (sigma/dx = 1.44) give V to ~5e-8, the analytic value being exact up to
+    # the 6-sigma truncation (~1e-8, test below), so the errors measured are the grid's own
     assert err_v[-1] < 1e-6
     assert err_w[-1] < 1e-4  # sigma'/dx = 1.16 here: the dipole converges more slowly, as predicted
 
