@@ -748,6 +748,8 @@ class SuspensionStatistics:
             return None
         mean = st["sum_v"][sel].sum(axis=0) / st["count"][sel].sum()
         c = st["acf_sum"][sel].sum(axis=0)[valid] / cnt[valid, None] - mean**2
+        if np.any(c[0] <= 0.0):  # no fluctuation (e.g. a single particle): nothing to correlate
+            return None
         return c / c[0]
 
     def msd(self, species: int | None = None) -> tuple[np.ndarray, np.ndarray] | None:

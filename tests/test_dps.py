@@ -431,3 +431,23 @@ def test_demo_smoke_runs_and_checks_the_physics(tmp_path):
     summary = demo.run(tmp_path, smoke=True)
     assert (tmp_path / "results.json").is_file() and (tmp_path / "granular_temperature.png").is_file()
     assert {row["St"] for row in summary["table"]} == {1.0, 5.0}
+
+
+def test_sheared_ignited_state_against_kinetic_theory():
+    """St = 5, phi = 0.2, e = 1 in Lees-Edwards shear: T against eq 3-35 and the measured
+    collisional stress (eq 3-46) against eq 3-57 evaluated with the measured T_ij."""
+    St, phi = 5.0, 0.2
+    box, parts = _gas(200, phi, seed=13, shear=1.0, T0=theory.ignited_temperature(St, phi))
+    cfg = dps.config_from_parameters(1.0, stokes_number=St)
+    cfg.warmup = 10.0
+    state = dps.initial_state(box, parts, cfg)
+    res = dps.simulate(box, parts, cfg, steps=int(30.0 / state.dt), sample_every=10, state=state)
+    st = res.statistics
+    # the docs' 500-sphere study finds 6% at this point; 200 spheres and 20 strain units: 25%
+    assert st["granular_temperature"] == pytest.approx(theory.ignited_temperature(St, phi), rel=0.25)
+    pred = theory.collisional_stress(st["T"], st["volume_fraction"], 1.0, 1.0)
+    theta = st["collisional_stress"]
+    # eq 3-57 holds to ~5% in the ignited state (docs/dps.md table); ~1e4 collisions add ~2% noise
+    for ij in [(0, 0), (1, 1), (2, 2), (0, 1)]:
+        assert theta[ij] == pytest.approx(pred[ij], rel=0.12), ij
+    assert st["T"][0, 1] < 0 and st["T"][0, 0] > st["T"][1, 1]  # shear ordering of fig 3-15
