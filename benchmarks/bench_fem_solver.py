@@ -11,7 +11,8 @@ that speed is never read without accuracy.
 Configurations:
   baseline    MINRES, GAMG defaults on the velocity block, Jacobi on the pressure mass matrix
               (the straightforward set-up, 40-120 us/dof per solve in DESIGN.md)
-  fieldsplit  the backend default: MINRES, one tuned BoomerAMG V-cycle on the velocity block
+  fieldsplit  the backend default: MINRES, one GAMG V-cycle with one SOR sweep per level
+  hypre       MINRES, one BoomerAMG V-cycle (HMIS, ext+i, P_max 4, threshold 0.5)
   lu          MUMPS LDL^T of the whole Stokes matrix, factorised once, re-used per solve
 
 Run (one process, or two as in the 2-core target):
@@ -40,7 +41,14 @@ from fcmfem.stokes import FEMBackend  # noqa: E402
 
 L = 2 * np.pi
 CONFIGS = {
-    "baseline": ("fieldsplit", {"fieldsplit_u_pc_type": "gamg"}),
+    "baseline": ("fieldsplit", {"fieldsplit_u_mg_levels_ksp_type": "chebyshev",
+                                "fieldsplit_u_mg_levels_pc_type": "jacobi",
+                                "fieldsplit_u_mg_levels_ksp_max_it": 2}),
+    "hypre": ("fieldsplit", {"fieldsplit_u_pc_type": "hypre", "fieldsplit_u_pc_hypre_type": "boomeramg",
+                             "fieldsplit_u_pc_hypre_boomeramg_coarsen_type": "HMIS",
+                             "fieldsplit_u_pc_hypre_boomeramg_interp_type": "ext+i",
+                             "fieldsplit_u_pc_hypre_boomeramg_P_max": 4,
+                             "fieldsplit_u_pc_hypre_boomeramg_strong_threshold": 0.5}),
     "fieldsplit": ("fieldsplit", {}),
     "lu": ("lu", {}),
 }
@@ -105,7 +113,7 @@ def main(argv=None) -> None:
     for n in cells:
         by = {r["config"]: r for r in rows if r["n"] == n}
         if "baseline" in by:
-            for other in ("fieldsplit", "lu"):
+            for other in ("fieldsplit", "hypre", "lu"):
                 if other in by:
                     say(f"n={n:3d}: baseline / {other} = {by['baseline']['solve_s'] / by[other]['solve_s']:.2f}")
     target = [r for r in rows if r["dofs"] >= 100_000]

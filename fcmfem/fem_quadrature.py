@@ -257,8 +257,9 @@ class EnvelopeQuadrature:
         """
         nq = pairs.rule.weights.size
         f_pair = forcing.spread(pairs.d, pairs.particle, env, force, dipole)
-        f_point = np.zeros((pairs.cells.size * nq, 3))
-        np.add.at(f_point, pairs.point, f_pair)
+        npts = pairs.cells.size * nq
+        f_point = np.stack([np.bincount(pairs.point, weights=f_pair[:, k], minlength=npts) for k in range(3)],
+                           axis=1)
         wf = (f_point * pairs.point_weight[:, None]).reshape(pairs.cells.size, nq, 3)
         b_cell = np.einsum("cqk,qi->cik", wf, pairs.rule.basis)  # (U,D,3)
         b = np.zeros((ndofs, 3))

@@ -43,7 +43,7 @@ Linear solvers, set up once per backend (operator assembly, AMG hierarchy or fac
   node (periodic) and one pressure dof instead of a nullspace; the factorisation is reused for
   every right-hand side.
 * ``"fieldsplit"``: MINRES with the block-diagonal preconditioner diag(AMG(A_uu), M_p / mu)
-  (one BoomerAMG V-cycle, Jacobi on the pressure mass matrix), nullspaces (constant velocities
+  (one GAMG V-cycle, Jacobi on the pressure mass matrix), nullspaces (constant velocities
   in the periodic box, constant pressure) that vanish on slave dofs; slave rows carry a unit
   diagonal in both diagonal blocks.
 User PETSc options (``petsc_options``, without prefix) override the defaults.
@@ -76,10 +76,11 @@ KINDS = ("periodic", "couette")
 LINEAR = ("fieldsplit", "lu")
 NET_FORCE = ("flux", "balanced", "walls")
 
-#: Largest cell edge, in units of the dipole width sigma', that the tests show resolving the
-#: particle: at h = 3 sigma' (8^3 cells, L = 2 pi, a = 1) V is within 0.2% and Omega within
-#: 1% of the converged FE answer (tests/test_fem_fcm.py, benchmarks/bench_fem_solver.py).
-RESOLUTION_LIMIT = 3.0
+#: Largest cell edge h near a particle, in units of its dipole width sigma', accepted without a
+#: warning.  Measured against the exact periodic FCM moments (L = 2 pi, a = 1, box meshes,
+#: tests/test_fem_fcm.py): h/sigma' = 4.0 / 3.0 / 2.4 / 2.0 give V errors 1.2% / 0.44% / 0.17% /
+#: 0.12% and Omega errors 9.6% / 4.2% / 2.0% / 1.1%; at the limit 2.5 both are about 2% or less.
+RESOLUTION_LIMIT = 2.5
 #: Fraction of the monopole envelope mass outside the fluid above which a wall warning is issued.
 WALL_MASS_LIMIT = 1e-3
 
@@ -101,16 +102,14 @@ DEFAULT_OPTIONS = {
         "pc_type": "fieldsplit",
         "pc_fieldsplit_type": "additive",
         "fieldsplit_u_ksp_type": "preonly",
-        # one BoomerAMG V-cycle on the velocity block: with HMIS coarsening, ext+i
-        # interpolation truncated to 4 entries and a strong threshold of 0.5 (3D), it held 46
-        # MINRES iterations against GAMG's 83 and halved the time per solve on 15k dofs
-        # (benchmarks/bench_fem_solver.py compares it with the GAMG-default baseline)
-        "fieldsplit_u_pc_type": "hypre",
-        "fieldsplit_u_pc_hypre_type": "boomeramg",
-        "fieldsplit_u_pc_hypre_boomeramg_coarsen_type": "HMIS",
-        "fieldsplit_u_pc_hypre_boomeramg_interp_type": "ext+i",
-        "fieldsplit_u_pc_hypre_boomeramg_P_max": 4,
-        "fieldsplit_u_pc_hypre_boomeramg_strong_threshold": 0.5,
+        # one GAMG V-cycle with a single SOR sweep as smoother: 78 MINRES iterations against 80
+        # with the default Chebyshev(2)/Jacobi smoother at less work per level; BoomerAMG (HMIS,
+        # ext+i, P_max 4) needed only 46-55 iterations but cost as much or more per solve.  The
+        # differences are within the +-40% noise of the loaded 2-core machine (bench_fem_solver.py)
+        "fieldsplit_u_pc_type": "gamg",
+        "fieldsplit_u_mg_levels_ksp_type": "richardson",
+        "fieldsplit_u_mg_levels_pc_type": "sor",
+        "fieldsplit_u_mg_levels_ksp_max_it": 1,
         "fieldsplit_p_ksp_type": "preonly",
         "fieldsplit_p_pc_type": "jacobi",
         "ksp_max_it": 2000,
@@ -405,7 +404,8 @@ class FEMBackend:
         b00.assemble()
         a00_c = b00.PtAP(ku)
         a00_c.axpy(1.0, self.cv.slave_diagonal(), structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
-        a00_c.setBlockSize(3) if a00_c.getBlockSize() != 3 else None
+        if a00_c.getBlockSize() != 3:
+            a00_c.setBlockSize(3)  # the AMG aggregates the three velocity components per node
         b01 = fem.petsc.assemble_matrix(a01, bcs=bcs_u + self.bcs_pin_p)
         b01.assemble()
         a01_c = ku.transposeMatMult(b01.matMult(kp))
@@ -452,8 +452,6 @@ class FEMBackend:
             self.A_mono = self.A.convert("aij")
             ksp.setOperators(self.A_mono)
         else:
-            a00 = self.A.getNestSubMatrix(0, 0)
-            a00.setBlockSize(3) if a00.getBlockSize() != 3 else None
             ksp.setOperators(self.A, self.P)
             pc = ksp.getPC()
             pc.setType("fieldsplit")

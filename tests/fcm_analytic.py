@@ -1,7 +1,10 @@
 """Closed-form single-sphere fields used as truth by the FE tests.
 
 * :func:`gaussian_oseen`: the Gaussian-regularised Oseen tensor O_ij(x, sigma) of thesis eq 2-8
-  (Maxey & Patel 2001), the free-space FCM field of a monopole, u_i = O_ij F_j.
+  (Maxey & Patel 2001), the free-space FCM field of a monopole, u_i = O_ij F_j.  The thesis
+  prints the last term as sigma^4 Delta / (8 pi mu r^2); with Delta normalised as in eq 2-6
+  the field is divergence-free and has the right centre value F / (3 sqrt(2) pi^(3/2) mu sigma)
+  only with sigma^4 Delta / (2 mu r^2), which is what is used here (checked in the tests).
 * :func:`fcm_stresslet_field`: the free-space FCM field of a dipole f_i = S_ij d_j Delta',
   u_i = S_lj d/dx_j O_il(x, sigma'), by central differences of eq 2-8.
 * :func:`rigid_sphere_strain_disturbance`: the exact disturbance of a rigid sphere in a pure

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from fcmfem import dps, theory
+from fcmfem import dps, dps_kernels, theory
 from fcmfem.particles import CouetteSlab, Particles, PeriodicBox, overlaps, random_positions, wall_violations
 
 
@@ -33,12 +33,12 @@ def test_exact_flight_matches_drag_ode(tau):
         t = rng.uniform(0.05, 3.0)
         ref = solve_ivp(_drag_rhs(tau, gamma, yc), (0, t), s0, method="DOP853", rtol=1e-13, atol=1e-13).y[:, -1]
         inv_tau = 1.0 / tau
-        got = np.array(dps._flight(*s0, t, inv_tau, gamma, yc))
+        got = np.array(dps_kernels._flight(*s0, t, inv_tau, gamma, yc))
         # DOP853 at rtol 1e-13 over O(1) times is good to ~1e-11; the closed form to round-off
         np.testing.assert_allclose(got, ref, rtol=0, atol=1e-9)
     # tau = inf is plain free flight, exactly
     s0 = rng.normal(size=6)
-    got = np.array(dps._flight(*s0, 2.5, 0.0, gamma, yc))
+    got = np.array(dps_kernels._flight(*s0, 2.5, 0.0, gamma, yc))
     np.testing.assert_allclose(got, np.concatenate([s0[:3] + 2.5 * s0[3:], s0[3:]]), rtol=0, atol=1e-14)
 
 

@@ -214,3 +214,21 @@ def test_free_sphere_at_mid_gap_of_couette():
     assert res.angular_velocity[0, 2] == pytest.approx(-0.5 * rate, rel=3e-2)
     # 3a from both walls: the envelope mass beyond them is 1e-7, below the warning threshold
     assert not any("wall" in w for w in be.warnings(centre, np.array([1.0])))
+
+
+def test_regularised_oseen_formula_is_consistent():
+    """Our reading of eq 2-8 (see fcm_analytic): divergence-free, exact centre value, Stokeslet far away."""
+    sigma = 0.5
+    o = lambda x: fa.gaussian_oseen(x, sigma, MU)  # noqa: E731
+    x0 = np.array([[0.3, -0.2, 0.4]])
+    h = 1e-5
+    div = sum((o(x0 + h * e)[0, j, :] - o(x0 - h * e)[0, j, :]) / (2 * h) for j, e in enumerate(np.eye(3)))
+    # central differences of a smooth field: truncation ~h^2, rounding ~1e-11
+    np.testing.assert_allclose(div, 0.0, atol=1e-8)
+    centre = 1.0 / (3 * np.sqrt(2) * np.pi**1.5 * MU * sigma)  # (2/3) int d^3k/(2pi)^3 e^(-k^2 s^2/2)/k^2
+    assert o(np.array([[1e-3, 0, 0]]))[0, 0, 0] == pytest.approx(centre, rel=1e-5)
+    far = np.array([[20.0, 5.0, -7.0]])
+    r = np.linalg.norm(far)
+    stokeslet = (np.eye(3) / r + np.outer(far[0], far[0]) / r**3) / (8 * np.pi * MU)
+    # beyond 40 sigma only the sigma^2/r^3 term of eq 2-8 remains: relative size (sigma/r)^2
+    np.testing.assert_allclose(o(far)[0], stokeslet, atol=2 * (sigma / r) ** 2 * np.abs(stokeslet).max())
