@@ -77,3 +77,40 @@ def test_demo_list_names_the_contract_demos(capsys):
     assert main(["demo", "--list"]) == 0
     listed = set(capsys.readouterr().out.split())
     assert {"periodic-shear", "couette"} <= listed
+
+
+DPS = """
+name = "dps"
+[domain]
+size = [10.0, 10.0, 10.0]
+shear_rate = 2.0
+[particles]
+radius = 0.5
+[particles.random]
+volume_fraction = 0.15
+seed = 3
+initial_temperature = 0.05
+[model]
+kind = "dps"
+stokes_number = 5.0
+[time]
+steps = {steps}
+dt = 0.01
+[output]
+every = 10
+"""
+
+
+def test_dps_scene_resumes_exactly(write_scene, tmp_path):
+    full, part = tmp_path / "full", tmp_path / "part"
+    assert main(["run", str(write_scene(DPS.format(steps=60), "a.toml")), "--out", str(full)]) == 0
+    assert main(["run", str(write_scene(DPS.format(steps=30), "b.toml")), "--out", str(part)]) == 0
+    assert main(["run", str(write_scene(DPS.format(steps=60), "c.toml")), "--out", str(part), "--resume"]) == 0
+    a = json.loads((full / "results.json").read_text())
+    b = json.loads((part / "results.json").read_text())
+    # event-driven flights are deterministic: the same trajectory to round-off
+    np.testing.assert_allclose(b["positions"], a["positions"], rtol=0, atol=1e-12)
+    assert b["statistics"]["granular_temperature"] == pytest.approx(a["statistics"]["granular_temperature"], rel=1e-12)
+    assert a["model"]["kind"] == "dps" and a["solver"]["collisions"] > 0
+    # shear 2 with St 5 means tau_p = 2.5 in the scene's time unit
+    assert a["model"]["relaxation_time"] == pytest.approx(2.5)
