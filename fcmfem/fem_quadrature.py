@@ -97,6 +97,8 @@ class PairSet:
         d: (P,3) displacement x_q - (Y_n + image shift).
         weight: (P,) quadrature weight w_q |det J| of the pair's point.
         point_weight: (U*Q,) weight of every point of the touched cells.
+        kernels: Delta and grad Delta' at each pair (``forcing.envelope_kernels``), evaluated
+            once and reused by every spreading and filtering with these pairs.
     """
 
     rule: ReferenceRule
@@ -106,6 +108,7 @@ class PairSet:
     d: np.ndarray
     weight: np.ndarray
     point_weight: np.ndarray
+    kernels: tuple[np.ndarray, np.ndarray]
 
 
 class EnvelopeQuadrature:
@@ -243,7 +246,8 @@ class EnvelopeQuadrature:
             particle = np.concatenate(part_l)
         else:
             point, d, particle = np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0, np.int64)
-        return PairSet(rule, cells, point, particle, d, weights[point], weights)
+        kernels = forcing.envelope_kernels(d, particle, env)
+        return PairSet(rule, cells, point, particle, d, weights[point], weights, kernels)
 
     # ------------------------------------------------------------------ operators
     def spread(self, pairs: PairSet, env: forcing.Envelopes, force: np.ndarray | None,
@@ -256,7 +260,7 @@ class EnvelopeQuadrature:
             total: (3,) sum_q w_q f(x_q), this process's part of the discrete net force.
         """
         nq = pairs.rule.weights.size
-        f_pair = forcing.spread(pairs.d, pairs.particle, env, force, dipole)
+        f_pair = forcing.spread_with_kernels(pairs.particle, pairs.kernels, force, dipole)
         npts = pairs.cells.size * nq
         f_point = np.stack([np.bincount(pairs.point, weights=f_pair[:, k], minlength=npts) for k in range(3)],
                            axis=1)
@@ -277,8 +281,8 @@ class EnvelopeQuadrature:
     def filter(self, pairs: PairSet, env: forcing.Envelopes, u_blocks: np.ndarray,
                want_strain: bool) -> forcing.Moments:
         """This process's part of V, Omega, E (eqs 2-13, 2-14, 2-11) of the field u_blocks."""
-        return forcing.filter_points(pairs.d, pairs.particle, pairs.weight, self.evaluate(pairs, u_blocks),
-                                     env, want_strain=want_strain)
+        return forcing.filter_with_kernels(pairs.particle, pairs.weight, self.evaluate(pairs, u_blocks),
+                                           pairs.kernels, env.radius.size, want_strain=want_strain)
 
     def locate(self, points: np.ndarray, tol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
         """Owned cell containing each point and its reference coordinates.

@@ -208,3 +208,38 @@ def to_traceless5(t: np.ndarray) -> np.ndarray:
 def from_traceless5(c: np.ndarray) -> np.ndarray:
     """Inverse of :func:`to_traceless5`: (N,5) -> (N,3,3)."""
     return np.einsum("mij,nm->nij", TRACELESS_BASIS, c)
+
+
+# Kernel-cached forms of spread() and filter_points(), for backends that reuse one set of
+# point/particle pairs over many solves (the FE backend during a rigidity iteration): the
+# Gaussians are evaluated once per configuration, the formulas are exactly those above.
+
+
+def envelope_kernels(d: np.ndarray, particle: np.ndarray, env: Envelopes) -> tuple[np.ndarray, np.ndarray]:
+    """Delta(d) (P,) and grad Delta'(d) (P,3) of each pair (d = x_q - Y_n, eq 2-6)."""
+    return gaussian(d, env.sigma[particle]), gaussian_gradient(d, env.sigma_dipole[particle])
+
+
+def spread_with_kernels(particle: np.ndarray, kernels: tuple[np.ndarray, np.ndarray],
+                        force: np.ndarray | None, dipole: np.ndarray | None) -> np.ndarray:
+    """:func:`spread` with the kernels of :func:`envelope_kernels`: (P,3)."""
+    mono, grad = kernels
+    f = np.zeros_like(grad)
+    if force is not None:
+        f += force[particle] * mono[:, None]
+    if dipole is not None:
+        f += np.einsum("pij,pj->pi", dipole[particle], grad)
+    return f
+
+
+def filter_with_kernels(particle: np.ndarray, weight: np.ndarray, u: np.ndarray,
+                        kernels: tuple[np.ndarray, np.ndarray], n: int, want_strain: bool = True) -> Moments:
+    """:func:`filter_points` with the kernels of :func:`envelope_kernels`, for n particles."""
+    mono, grad = kernels
+    wu = u * weight[:, None]
+    vel = np.stack([np.bincount(particle, weights=wu[:, k] * mono, minlength=n) for k in range(3)], axis=1)
+    outer = -np.einsum("pi,pj->pij", wu, grad).reshape(-1, 9)
+    dmom = np.stack([np.bincount(particle, weights=outer[:, m], minlength=n) for m in range(9)],
+                    axis=1).reshape(n, 3, 3)
+    omega, strain = velocity_gradient_moments_to(dmom)
+    return Moments(vel, omega, strain if want_strain else None)

@@ -229,3 +229,20 @@ def test_gmsh_couette_exact_and_symmetric(couette_gmsh):
     np.testing.assert_allclose(be.sample_velocity(pts), expected, atol=1e-10)
     m = mobility_matrix(be, np.array([[0.3, 1.5, 3.0], [3.0, 1.0, 5.8]]), np.array([0.6, 0.5]))
     np.testing.assert_allclose(m, m.T, atol=1e-10 * np.abs(m).max())
+
+
+def test_kernel_cached_forms_equal_the_definitions():
+    """forcing.spread_with_kernels / filter_with_kernels reproduce spread / filter_points."""
+    rng = np.random.default_rng(6)
+    env = forcing.Envelopes.from_radii(np.array([1.0, 0.7]))
+    d = rng.normal(size=(200, 3))
+    particle = rng.integers(0, 2, size=200)
+    force, dip = rng.normal(size=(2, 3)), rng.normal(size=(2, 3, 3))
+    w, u = rng.random(200), rng.normal(size=(200, 3))
+    k = forcing.envelope_kernels(d, particle, env)
+    np.testing.assert_allclose(forcing.spread_with_kernels(particle, k, force, dip),
+                               forcing.spread(d, particle, env, force, dip), rtol=1e-13, atol=1e-15)
+    a = forcing.filter_with_kernels(particle, w, u, k, 2)
+    b = forcing.filter_points(d, particle, w, u, env)
+    for x, y in ((a.velocity, b.velocity), (a.angular_velocity, b.angular_velocity), (a.strain, b.strain)):
+        np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-15)
