@@ -16,15 +16,23 @@ from fcmfem.spectral import SpectralBackend
 L = 2 * np.pi * 1.5
 
 
-def two_sphere_model(grid=16):
+def two_sphere_model(grid=24):
+    """Two spheres sedimenting side by side in shear: one Stokes solve per evaluation.
+
+    The envelopes are truncated at 7 sigma: a truncated Gaussian makes V(Y) jump by about the
+    envelope's value at the cutoff (4e-6 at 5 sigma) as grid points enter its support, which
+    would put a floor under the convergence study.  The grid resolves sigma with 1.4 points: on
+    coarser grids V(Y) ripples with the grid period (amplitude ~ exp(-pi^2 sigma^2/dx^2)), a
+    fast forcing the large steps do not resolve.
+    """
     box = PeriodicBox(size=np.full(3, L), shear_rate=1.0)
-    backend = SpectralBackend(box.size, 1.0, (grid,) * 3, truncation=5.0)
-    return FCMModel(backend=backend, domain=box, radii=np.ones(2), viscosity=1.0, dipole="stresslet",
-                    rigidity_rtol=1e-12)
+    backend = SpectralBackend(box.size, 1.0, (grid,) * 3, truncation=7.0)
+    force = np.array([[0.0, -6 * np.pi, 0.0], [0.0, -3 * np.pi, 0.0]])
+    return FCMModel(backend=backend, domain=box, radii=np.ones(2), viscosity=1.0, force=force, dipole="torque")
 
 
 def test_adams_bashforth_4_converges_at_fourth_order():
-    """Relative trajectory of two spheres in shear: error against dt fits a slope of 4."""
+    """Relative trajectory of two interacting spheres: error against dt fits a slope of 4."""
     x0 = np.array([[L / 2 - 2.5, L / 2 + 0.4, L / 2], [L / 2 + 0.2, L / 2 - 0.3, L / 2]])
     t_end = 3.2
 
