@@ -5,8 +5,14 @@ DESIGN.md prototype.  For each n^3 mesh and configuration the table gives the se
 (assembly, AMG hierarchy or factorisation), the time of a repeated solve (median of a few
 solves with the particle moved, so each is a fresh right-hand side), the Krylov iterations,
 the part of it spent in the linear solve (linear_s; the rest is spreading and filtering on the
-envelope's quadrature points), the cost per dof of the whole solve, and the error of V against the exact periodic FCM value (Fourier sums), so
-that speed is never read without accuracy.
+envelope's quadrature points, here rebuilt for each new position), the cost per dof of the
+whole solve, and the error of V against the exact periodic FCM value (Fourier sums), so that
+speed is never read without accuracy.
+
+Measured (2026-12-12, loaded 2-core machine, 1 process): the default fieldsplit is 1.2x / 1.8x /
+1.9x faster per solve than the baseline on 8^3 / 12^3 / 16^3 (92 us/dof at 113k dofs); LU
+re-solves cost 8-13 us/dof (3-7 us/dof in the linear solve) on 15k-49k dofs but factorising
+took 11-15 s (15k) and 150 s (49k dofs), growing ~ dofs^2.
 
 Configurations:
   baseline    MINRES, GAMG defaults on the velocity block, Jacobi on the pressure mass matrix

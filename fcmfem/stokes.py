@@ -20,7 +20,10 @@ values on edges and corners (DESIGN.md).  The forcing right-hand side is assembl
 quadrature (``fem_quadrature``), so the constraint is applied to it by hand: slave
 contributions are added to their masters (b <- K^T b), and after the solve the slave values
 are back-substituted (u = K u_reduced).  Filtering at the same quadrature points is then the
-exact transpose of spreading, and the mobility matrix is symmetric.
+exact transpose of spreading, and the mobility matrix is symmetric.  The operator blocks are
+formed the same way, K^T B K with PETSc products of the plain DOLFINx matrices (see
+``_assemble`` for why not with dolfinx_mpc's matrix assembly).  Near a Couette wall the part
+of an envelope beyond the wall has no cells and is not spread (``warnings`` reports it).
 
 Net force in Couette cells (``net_force``): a net force along the walls in a cell periodic in
 x and z drives a channel flow whose size depends on Lx Lz.  Conventions:
@@ -39,9 +42,10 @@ In the periodic box the mean force is always removed (the problem has no solutio
 
 Linear solvers, set up once per backend (operator assembly, AMG hierarchy or factorisation):
 
-* ``"lu"``: MUMPS on the monolithic matrix, with the gauge fixed by pinning one velocity
-  node (periodic) and one pressure dof instead of a nullspace; the factorisation is reused for
-  every right-hand side.
+* ``"lu"``: MUMPS LDL^T (symmetric indefinite) of the monolithic matrix, with the gauge
+  fixed by pinning one velocity node (periodic) and one pressure dof instead of a nullspace;
+  the factorisation is reused for every right-hand side.  Pinning is exact here: the
+  right-hand side is orthogonal to the nullspace, so the dropped equations hold anyway.
 * ``"fieldsplit"``: MINRES with the block-diagonal preconditioner diag(AMG(A_uu), M_p / mu)
   (one GAMG V-cycle, Jacobi on the pressure mass matrix), nullspaces (constant velocities
   in the periodic box, constant pressure) that vanish on slave dofs; slave rows carry a unit
@@ -356,13 +360,19 @@ class FEMBackend:
                 self.bcs_pin_v.append(fem.dirichletbc(np.zeros(3, dtype=PETSc.ScalarType), self.pin_v, self.V))
 
     def _nearest_owned_dof(self, space: fem.FunctionSpace, target: np.ndarray) -> np.ndarray:
-        """Block index (array of 0 or 1 entries) of the owned dof node nearest to target, one per comm."""
+        """Local block index of the dof node nearest to target, on every process that holds it.
+
+        The node is chosen once across processes; processes that see it as a ghost must know
+        it too, or their contributions to its column survive the Dirichlet pin.
+        """
         n = space.dofmap.index_map.size_local
-        x = space.tabulate_dof_coordinates()[:n]
-        dist = np.linalg.norm(x - target, axis=1)
+        x = space.tabulate_dof_coordinates()
+        dist = np.linalg.norm(x[:n] - target, axis=1)
         i = int(np.argmin(dist)) if n else -1
         best = self.comm.allreduce((float(dist[i]) if n else np.inf, self.comm.rank), op=MPI.MINLOC)
-        return np.array([i] if best[1] == self.comm.rank else [], dtype=np.int32)
+        node = self.comm.bcast(x[i].copy() if best[1] == self.comm.rank else None, root=best[1])
+        local = np.flatnonzero(np.all(np.abs(x - node) <= self._tol, axis=1))
+        return local.astype(np.int32)
 
     def _build_constraints(self) -> None:
         maps = periodic_maps(self.size, self.periodic_axes, self._tol)
@@ -411,7 +421,7 @@ class FEMBackend:
         a01_c = ku.transposeMatMult(b01.matMult(kp))
         a10_c = PETSc.Mat()
         a01_c.transpose(a10_c)
-        a11_c = self.cp.slave_diagonal(extra=self.pin_p)
+        a11_c = self.cp.slave_diagonal(extra=self.pin_p[self.pin_p < self.cp.n_owned])
         self.A = PETSc.Mat().createNest([[a00_c, a01_c], [a10_c, a11_c]], comm=self.comm)
         self.A.assemble()
         self.P = None
@@ -428,8 +438,9 @@ class FEMBackend:
         self._bu = fem.Function(self.Vm)
         self._bp = fem.Function(self.Qm)
         # owned velocity entries whose right-hand side must vanish: walls and pins
-        zero_blocks = np.concatenate([self.wall_blocks[self.wall_blocks < self.V.dofmap.index_map.size_local],
-                                      self.pin_v]).astype(np.int64)
+        n_owned = self.V.dofmap.index_map.size_local
+        zero_blocks = np.concatenate([self.wall_blocks[self.wall_blocks < n_owned],
+                                      self.pin_v[self.pin_v < n_owned]]).astype(np.int64)
         self._zero_rows_u = (3 * zero_blocks[:, None] + np.arange(3)).reshape(-1)
 
     def _build_solver(self, user_options: dict) -> None:
@@ -470,6 +481,7 @@ class FEMBackend:
         log.info("linear solver %s set up in %.2f s", self.linear, self.factor_seconds)
 
     def _mono_vector(self, u_owned: np.ndarray | None, p_owned: np.ndarray | None) -> PETSc.Vec:
+        """A monolithic vector [u owned, p owned] (None: zeros)."""
         vec = self._b_mono.duplicate()
         nu = self.cv.n_owned
         vec.array[:nu] = 0.0 if u_owned is None else u_owned
@@ -548,7 +560,7 @@ class FEMBackend:
         b = b_owned.copy()
         b[self._zero_rows_u] = 0.0
         bp = np.zeros(self.cp.n_owned) if bp_owned is None else bp_owned.copy()
-        bp[self.pin_p] = 0.0
+        bp[self.pin_p[self.pin_p < self.cp.n_owned]] = 0.0
         nu = self.cv.n_owned
         self._b_mono.array[:nu] = b
         self._b_mono.array[nu:] = bp

@@ -2,7 +2,7 @@
 
 Usage: mpirun -n 2 python3 tests/mpi_scene.py OUT.json
 Writes, from rank 0, the particle velocities and rotation rates of a periodic and a Couette
-scene, and the number of processes, as JSON.
+scene, each with both linear solvers, and the number of processes, as JSON.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ POSITIONS = np.array([[0.3, 2.0, 3.0], [4.0, 5.9, 1.0], [3.1, 3.3, 5.5]])
 RADII = np.array([1.0, 0.8, 0.9])
 FORCE = np.array([[1.0, 0.0, 0.5], [0.0, -1.0, 0.2], [0.3, 0.3, -0.4]])
 TORQUE = np.array([[0.0, 0.0, 1.0], [0.5, 0.0, 0.0], [0.0, -0.7, 0.2]])
+CASES = (("periodic", "fieldsplit"), ("couette", "fieldsplit"), ("periodic", "lu"), ("couette", "lu"))
 
 
 def scene(kind: str, linear: str = "fieldsplit", comm=MPI.COMM_WORLD) -> dict:
@@ -32,7 +33,9 @@ def scene(kind: str, linear: str = "fieldsplit", comm=MPI.COMM_WORLD) -> dict:
 
 
 def main(path: str) -> None:
-    out = {"processes": MPI.COMM_WORLD.size, "periodic": scene("periodic"), "couette": scene("couette")}
+    out = {"processes": MPI.COMM_WORLD.size}
+    for kind, linear in CASES:
+        out[f"{kind}-{linear}"] = scene(kind, linear)
     if MPI.COMM_WORLD.rank == 0:
         with open(path, "w") as f:
             json.dump(out, f)

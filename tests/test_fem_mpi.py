@@ -31,10 +31,12 @@ def test_two_processes_match_one(tmp_path):
     assert run.returncode == 0, run.stderr[-3000:]
     par = json.loads(out.read_text())
     assert par["processes"] == 2
-    for kind in ("periodic", "couette"):
-        ser = mpi_scene.scene(kind)
+    for kind, linear in mpi_scene.CASES:
+        ser = mpi_scene.scene(kind, linear)
+        case = f"{kind}-{linear}"
         for key in ("velocity", "angular_velocity"):
-            a, b = np.array(par[kind][key]), np.array(ser[key])
-            # the partition changes the MINRES/AMG path, not the discrete problem: both stop
-            # at rtol 1e-11, so the answers agree far below the discretisation error
-            np.testing.assert_allclose(a, b, atol=1e-8 * np.abs(b).max(), err_msg=f"{kind} {key}")
+            a, b = np.array(par[case][key]), np.array(ser[key])
+            # the partition changes the MINRES/AMG path (or the MUMPS pivoting), not the
+            # discrete problem: MINRES stops at rtol 1e-11 and LU is exact to rounding, so the
+            # answers agree far below the discretisation error
+            np.testing.assert_allclose(a, b, atol=1e-8 * np.abs(b).max(), err_msg=f"{case} {key}")
