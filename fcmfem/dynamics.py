@@ -207,7 +207,8 @@ def rk4_step(model: FCMModel, x: np.ndarray, dt: float, k1: np.ndarray, guess) -
     k3, _ = _evaluate_anywhere(model, x + 0.5 * dt * k2, guess)
     dom.advance(0.5 * dt)
     k4, _ = _evaluate_anywhere(model, x + dt * k3, guess)
-    dom.offset = offset0
+    if not dom.walls:  # a Couette slab has no images to move back
+        dom.offset = offset0
     return dt * (k1 + 2.0 * k2 + 2.0 * k3 + k4) / 6.0
 
 
@@ -328,7 +329,8 @@ def run_fcm_dynamics(scene, state, out: Path, resume: bool = False) -> dict:
             raise ValueError(f"checkpoint has {traj_state.positions.shape[0]} particles, scene {state.n}")
         stats = stats.__class__.from_arrays({k[4:]: v for k, v in arrays.items() if k.startswith("sta_")},
                                             domain=model.domain)
-        model.domain.offset = traj_state.offset
+        if not model.domain.walls:
+            model.domain.offset = traj_state.offset
         if traj is not None:
             traj.truncate(int(arrays["traj_bytes"]))
         solve_s_before = float(arrays["solve_s"])

@@ -62,38 +62,59 @@ def render_flow_slice(
         positions, radii: (N,3), (N,) particles.
         normal, at: the plane x_normal = at (default mid-box).
         disturbance: colour by the disturbance |u'| (True) or the total |u|.
+
+    The velocity is sampled here; the picture is drawn in a fresh process, because VTK's text
+    rendering crashes in a process where DOLFINx/PETSc have been initialised (seen with VTK
+    9.7 and DOLFINx 0.5), and a separate process keeps the two libraries apart.
     """
-    pv = _pyvista()
+    import pickle
+    import subprocess
+    import sys
+    import tempfile
+
     pts, u, (n1, n2) = sample_plane(backend, domain, normal, at, resolution)
     bg = domain.background_velocity(pts)
-    colour = np.linalg.norm(u - bg if disturbance else u, axis=1)
-    cloud = pv.PolyData(pts)
-    cloud["speed"] = colour
-    cloud["u"] = u - bg if disturbance else u
-    at = 0.5 * domain.size[normal] if at is None else at
+    job = {
+        "points": pts, "u": u - bg if disturbance else u, "shape": (n1, n2), "size": np.asarray(domain.size),
+        "normal": normal, "at": 0.5 * domain.size[normal] if at is None else at,
+        "positions": np.asarray(positions), "radii": np.asarray(radii),
+        "title": "|u'|" if disturbance else "|u|", "path": str(path),
+    }
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.NamedTemporaryFile(suffix=".pkl", delete=False) as fh:
+        pickle.dump(job, fh)
+    try:
+        proc = subprocess.run([sys.executable, "-m", "fcmfem.viz", fh.name], capture_output=True, text=True)
+    finally:
+        os.unlink(fh.name)
+    if proc.returncode != 0:
+        raise RuntimeError(f"rendering {path} failed: {proc.stderr.strip().splitlines()[-1:]}")
+    return Path(path)
 
+
+def _draw_slice(job: dict) -> None:
+    """Draw a sampled plane (see ``render_flow_slice``); runs in its own process."""
+    pv = _pyvista()
+    pts, u, (n1, n2) = job["points"], job["u"], job["shape"]
+    cloud = pv.PolyData(pts)
+    cloud["speed"] = np.linalg.norm(u, axis=1)
     plotter = pv.Plotter(off_screen=True, window_size=(900, 800))
     grid = cloud.delaunay_2d()
     plotter.add_mesh(grid, scalars="speed", cmap="viridis",
-                     scalar_bar_args={"title": "|u'|" if disturbance else "|u|", "vertical": True,
-                                      "position_x": 0.88, "position_y": 0.2})
-    stride = max(1, resolution // 16)
+                     scalar_bar_args={"title": job["title"], "vertical": True, "position_x": 0.88, "position_y": 0.2})
+    stride = max(1, n1 // 16)
     keep = np.zeros(n1 * n2, dtype=bool)
     keep.reshape(n1, n2)[::stride, ::stride] = True
-    arrows = pv.PolyData(pts[keep])
-    arrows["u"] = cloud["u"][keep]
-    scale = 1.2 * domain.size.max() / 16 / max(np.abs(arrows["u"]).max(), 1e-30)
-    plotter.add_arrows(arrows.points, arrows["u"], mag=scale, color="white")
-    for x, a in zip(np.asarray(positions), np.asarray(radii)):
+    scale = 1.2 * job["size"].max() / 16 / max(np.abs(u[keep]).max(), 1e-30)
+    plotter.add_arrows(pts[keep], u[keep], mag=scale, color="white")
+    normal, at = job["normal"], job["at"]
+    for x, a in zip(job["positions"], job["radii"]):
         if abs(x[normal] - at) < a:
             plotter.add_mesh(pv.Sphere(radius=a, center=x), color="tomato", opacity=0.9)
     {0: plotter.view_yz, 1: plotter.view_zx, 2: plotter.view_xy}[normal]()
     plotter.show_bounds(grid=False, location="outer", xtitle="x", ytitle="y", ztitle="z")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    plotter.screenshot(str(path))
+    plotter.screenshot(job["path"])
     plotter.close()
-    return path
 
 
 # ----------------------------------------------------------------------------------------
@@ -153,3 +174,11 @@ def plot_accuracy_cost(rows: list[dict], path, cost: str = "time_s", error: str 
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return Path(path)
+
+
+if __name__ == "__main__":  # the drawing process of render_flow_slice
+    import pickle
+    import sys
+
+    with open(sys.argv[1], "rb") as fh:
+        _draw_slice(pickle.load(fh))
