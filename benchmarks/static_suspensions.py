@@ -44,7 +44,7 @@ def scene_for(phi: float, count: int, samples: int, seed: int = 11, repulsion: b
         "time": {"mode": "static", "samples": samples, "steps": 0},
     }
     if repulsion:
-        table["model"]["repulsion"] = {"force": 0.3, "range": 2.2}
+        table["model"]["repulsion"] = {"range": 2.2}
     return parse_scene(table)
 
 

@@ -49,7 +49,7 @@ def scene_table(smoke: bool) -> dict:
         "fluid": {"viscosity": mu},
         "domain": {"kind": "couette", "size": [side] * 3, "shear_rate": gamma},
         "particles": particles,
-        "model": {"kind": "fcm", "dipole": "stresslet", "repulsion": {"force": 0.3, "range": 2.2}},
+        "model": {"kind": "fcm", "dipole": "stresslet", "repulsion": {"range": 2.2}},
         "solver": {"backend": "fem", "cells": [6, 6, 6] if smoke else [12, 12, 12], "linear": "fieldsplit",
                    "rtol": 1e-7, "rigidity_rtol": 1e-5},
         "time": {"steps": 4 if smoke else 300, "dt": 0.05},

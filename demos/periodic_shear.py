@@ -55,7 +55,7 @@ def scene_table(smoke: bool) -> dict:
         "fluid": {"viscosity": mu},
         "domain": {"kind": "periodic", "size": [side] * 3, "shear_rate": gamma},
         "particles": {"radius": a, "random": {"count": count, "seed": 7, "min_gap": 0.1 * a}},
-        "model": {"kind": "fcm", "dipole": "stresslet", "repulsion": {"force": 0.3, "range": 2.2}},
+        "model": {"kind": "fcm", "dipole": "stresslet", "repulsion": {"range": 2.2}},
         "solver": {"backend": "spectral", "grid": [grid] * 3, "cells": [6, 6, 6] if smoke else [12, 12, 12],
                    "truncation": 5.0, "rigidity_rtol": 1e-5},
         "time": {"steps": 12 if smoke else 800, "dt": 0.02},

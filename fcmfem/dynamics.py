@@ -156,6 +156,8 @@ class TrajectoryState:
     stresslet: np.ndarray | None = None
     sampled: int = -1  # last step whose sample is already in the statistics
     jump: np.ndarray | None = None  # (N,3) velocity jumps accumulated over LE crossings
+    overlap_samples: int = 0  # samples in which some pair overlapped
+    min_gap: float = np.inf  # deepest overlap seen, in units of the pair's mean radius
 
     def __post_init__(self) -> None:
         if self.jump is None:
@@ -166,6 +168,7 @@ class TrajectoryState:
             "step": np.array(self.step), "time": np.array(self.time), "positions": self.positions,
             "displacement": self.displacement, "history": self.history, "offset": np.array(self.offset),
             "sampled": np.array(self.sampled), "jump": self.jump,
+            "overlap_samples": np.array(self.overlap_samples), "min_gap": np.array(self.min_gap),
         }
         if self.stresslet is not None:
             out["stresslet"] = self.stresslet
@@ -177,7 +180,8 @@ class TrajectoryState:
             step=int(a["step"]), time=float(a["time"]), positions=np.array(a["positions"]),
             displacement=np.array(a["displacement"]), history=np.array(a["history"]),
             offset=float(a["offset"]), sampled=int(a.get("sampled", -1)),
-            jump=np.array(a["jump"]) if "jump" in a else None, stresslet=np.array(a["stresslet"]) if "stresslet" in a else None,
+            jump=np.array(a["jump"]) if "jump" in a else None,
+            overlap_samples=int(a.get("overlap_samples", 0)), min_gap=float(a.get("min_gap", np.inf)), stresslet=np.array(a["stresslet"]) if "stresslet" in a else None,
         )
 
 
@@ -357,7 +361,7 @@ def run_fcm_dynamics(scene, state, out: Path, resume: bool = False) -> dict:
             "timing": {"setup_s": setup_s, "solve_s": solve_s, "steps": traj_state.step,
                        "particle_steps_per_s": n * traj_state.step / solve_s if solve_s > 0 else None},
             "solver": {**model.backend.report(), **model.stats_counters},
-            "warnings": warnings,
+            "warnings": warnings + _overlap_warning(traj_state),
             "time": traj_state.time,
             "lees_edwards_offset": model.domain.offset,
         }
@@ -398,6 +402,12 @@ def run_fcm_dynamics(scene, state, out: Path, resume: bool = False) -> dict:
 
 
 def _sample(stats, ts: TrajectoryState, model: FCMModel, ev: Evaluation) -> None:
+    from .particles import overlaps
+
+    found = overlaps(model.domain, ts.positions, model.radii) if ts.positions.shape[0] > 1 else []
+    if found:
+        ts.overlap_samples += 1
+        ts.min_gap = min(ts.min_gap, min(2 * g / (model.radii[i] + model.radii[j]) for i, j, g in found))
     mob = ev.mobility
     stats.add(
         t=ts.time,
@@ -409,6 +419,13 @@ def _sample(stats, ts: TrajectoryState, model: FCMModel, ev: Evaluation) -> None
         pair_dipole=ev.pair_dipole,
         domain=model.domain,
     )
+
+
+def _overlap_warning(ts: TrajectoryState) -> list[str]:
+    if ts.overlap_samples == 0:
+        return []
+    return [f"{ts.overlap_samples} samples had overlapping spheres (deepest gap {ts.min_gap:.3f} mean radii): "
+            "strengthen model.repulsion or add lubrication, or lower time.dt"]
 
 
 def _new_statistics(scene, state, domain):

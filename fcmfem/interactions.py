@@ -60,20 +60,37 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 #: Table 2-6: F_ref the thesis found just sufficient to prevent overlaps, per size ratio
-#: lambda = a_L / a_S, with R_ref = 2.2.  Numbers as printed: the thesis does not state the
-#: force unit of its simulations, so these are not converted to any unit system here.
+#: lambda = a_L / a_S, with R_ref = 2.2, in the thesis's simulation units.
 THESIS_REPULSION_FORCE = {1.0: 0.3, 1.25: 0.4, 2.0: 0.5, 2.5: 0.6}
 
+#: The thesis's simulation units (section 2-5): box L = 2 pi on 128^3 points, mu = shear rate
+#: = 1, and spheres of radius a = 1.5 sqrt(pi) dx = 0.1305.  Its F_ref is a force in those
+#: units, so in units of mu gamma a^2 it is F_ref / 0.1305^2 (0.3 -> 17.6): a barrier whose
+#: contact velocity F_ref/(6 pi mu a) ~ 0.9 gamma a stops pairs the shear brings together.
+THESIS_RADIUS = 1.5 * np.sqrt(np.pi) * 2.0 * np.pi / 128.0
 
-def thesis_repulsion_force(size_ratio: float) -> float:
+
+def thesis_repulsion_force(
+    size_ratio: float = 1.0,
+    viscosity: float | None = None,
+    shear_rate: float | None = None,
+    radius: float | None = None,
+) -> float:
     """F_ref of table 2-6 for a size ratio a_L / a_S (linear interpolation, 1 <= ratio <= 2.5).
 
-    The value is dimensionless as printed in the thesis (its force unit is not stated).
+    Without units, the number as printed (thesis units, see ``THESIS_RADIUS``).  Given the
+    viscosity, shear rate and (small-sphere) radius of a scene, the same barrier in the scene's
+    units: F_ref mu |gamma| a^2 / a_thesis^2 (= 17.6 mu gamma a^2 for equal spheres).
     """
     ratios = np.array(sorted(THESIS_REPULSION_FORCE))
     if not ratios[0] <= size_ratio <= ratios[-1]:
         raise ValueError(f"table 2-6 covers size ratios {ratios[0]} to {ratios[-1]}, got {size_ratio}")
-    return float(np.interp(size_ratio, ratios, [THESIS_REPULSION_FORCE[r] for r in ratios]))
+    f = float(np.interp(size_ratio, ratios, [THESIS_REPULSION_FORCE[r] for r in ratios]))
+    if viscosity is None and shear_rate is None and radius is None:
+        return f
+    if viscosity is None or shear_rate is None or radius is None:
+        raise ValueError("give viscosity, shear_rate and radius together to convert F_ref to scene units")
+    return f * viscosity * abs(shear_rate) * (radius / THESIS_RADIUS) ** 2
 
 
 # --------------------------------------------------------------------------------------------

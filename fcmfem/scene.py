@@ -71,7 +71,8 @@ SCHEMA: dict[str, dict[str, tuple[str, Any]]] = {
         "relaxation_time": ("float+", None),
         "restitution": ("float+", 1.0),
     },
-    "model.repulsion": {"force": ("float+", 0.3), "range": ("float+", 2.2)},
+    # force None: the thesis's barrier (table 2-6) in the scene's units, see _default_repulsion
+    "model.repulsion": {"force": ("float+", None), "range": ("float+", 2.2)},
     "model.lubrication": {"range": ("float+", 2.2)},
     "solver": {
         "backend": ("str:fem|spectral", "fem"),
@@ -325,6 +326,8 @@ def parse_scene(table: dict, source: Path | None = None) -> Scene:
         radius = np.zeros(0)
 
     _check_model(mod, dom, torque, problems)
+    if isinstance(mod.get("repulsion"), dict) and mod["repulsion"].get("force") is None:
+        _default_repulsion(mod["repulsion"], values["fluid"]["viscosity"], dom, radius, random, problems)
     _check_solver(sol, dom, problems)
     if size is not None and positions is None and random is not None:
         _check_fraction(random, radius, size, problems)
@@ -511,6 +514,24 @@ def _check_model(mod: dict, dom: dict, torque, problems: list[str]) -> None:
     else:
         if torque is not None and mod.get("dipole") == "none":
             problems.append("particles.torque needs model.dipole = \"torque\" or \"stresslet\" (dipole = \"none\" drops torques)")
+
+
+def _default_repulsion(rep: dict, viscosity, dom: dict, radius, random, problems: list[str]) -> None:
+    """F_ref of thesis table 2-6 converted to the scene's units (mu |gamma| a^2 / a_thesis^2)."""
+    from .interactions import thesis_repulsion_force
+
+    radii = []
+    if radius is not None and np.size(radius):
+        radii = list(np.atleast_1d(radius))
+    elif random and random.get("species"):
+        radii = [float(s["radius"]) for s in random["species"] if isinstance(s.get("radius"), (int, float))]
+    if not dom.get("shear_rate") or not radii:
+        problems.append("model.repulsion.force is required here: the default (thesis table 2-6 in the scene's "
+                        "units) scales with a nonzero domain.shear_rate and the particle radius")
+        return
+    a_small, a_large = min(radii), max(radii)
+    ratio = min(max(a_large / a_small, 1.0), 2.5)
+    rep["force"] = thesis_repulsion_force(ratio, float(viscosity), float(dom["shear_rate"]), a_small)
 
 
 def _check_solver(sol: dict, dom: dict, problems: list[str]) -> None:

@@ -91,7 +91,7 @@ seed = 2
 min_gap = 0.3
 [model]
 dipole = "stresslet"
-repulsion = {{ force = 0.3, range = 2.2 }}
+repulsion = {{ range = 2.2 }}
 [solver]
 backend = "spectral"
 grid = [16, 16, 16]
