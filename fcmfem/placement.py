@@ -355,7 +355,9 @@ def random_positions(
     if bad or wall_violations(domain, pos, radii + float(wall_gap)):
         # the relaxation stops with a margin, so only a bug can get here: refuse, never return overlaps
         raise PlacementError(f"random placement: {len(bad)} pairs still overlap after relaxation")
-    logger.info("placed %d spheres at volume fraction %.4f (seed %d)", npart, phi_eff, seed)
+    phi = float(np.sum(4.0 / 3.0 * np.pi * radii**3)) / domain.volume()
+    logger.info("placed %d spheres at volume fraction %.4f (%.4f with min_gap/2 added; seed %d)",
+                npart, phi, phi_eff, seed)
     return pos
 
 

@@ -8,7 +8,7 @@ cd "$(dirname "$0")/.."
 
 APT_PACKAGES=(python3-dolfinx-real python3-dolfinx-mpc python3-gmsh python3-meshio python3-pytest
   python3-venv python3-pip python3-scipy python3-h5py python3-numba python3-matplotlib python3-tqdm
-  openmpi-bin libosmesa6)
+  openmpi-bin libosmesa6 libopenblas0-pthread)
 
 missing=()
 for p in "${APT_PACKAGES[@]}"; do
