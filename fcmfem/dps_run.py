@@ -75,7 +75,14 @@ def run_dps_scene(scene, state, out: Path, resume: bool = False) -> dict:
             "lees_edwards_offset": ds.offset,
         }
 
+    from .dynamics import _progress
+
+    steps = scene.time["steps"]
+    bar = _progress(steps, dstate.step, scene.name) if steps - dstate.step > 500 else None
+
     def on_sample(ds: dps.DPSState, sample: dict) -> None:
+        if bar is not None:
+            bar.update(ds.step - bar.n)
         if traj is not None:
             frame_domain = dataclasses.replace(domain, offset=ds.offset) if not domain.walls else domain
             traj.append(ds.time, frame_domain, state.species, ds.positions, state.radii, ds.velocities,
@@ -87,6 +94,8 @@ def run_dps_scene(scene, state, out: Path, resume: bool = False) -> dict:
 
     result = dps.simulate(domain, state, cfg, scene.time["steps"], scene.output["every"], state=dstate,
                           on_sample=on_sample)
+    if bar is not None:
+        bar.close()
     final = snapshot(result.state)
     final["statistics"] = result.statistics
     final["timing"].update(result.timing)

@@ -121,7 +121,7 @@ def run_fcm_static(scene: Scene, state, out: Path | None = None) -> dict:
     solver.update({"stokes_solves": result.solves, "rigidity_iterations": result.iterations,
                    "rigidity_residual": result.residual})
     if backend is not None and scene.output["fields"] and out is not None:
-        solver["fields"] = str(backend.write_fields(Path(out) / "fields"))
+        solver["fields"] = str(write_fields(backend, Path(out)))
     return {
         "velocity": result.velocity,
         "angular_velocity": result.angular_velocity,
@@ -135,6 +135,19 @@ def run_fcm_static(scene: Scene, state, out: Path | None = None) -> dict:
         "solver": solver,
         "warnings": warnings,
     }
+
+
+def write_fields(backend, out: Path) -> Path:
+    """Disturbance velocity (and FE pressure) of the last solve: XDMF for FE, NPZ grid for spectral."""
+    out.mkdir(parents=True, exist_ok=True)
+    if hasattr(backend, "write_fields"):
+        path = out / "fields.xdmf"
+        backend.write_fields(path)
+        return path
+    path = out / "fields.npz"
+    if mpi_rank() == 0:
+        np.savez(path, points=backend.grid_points(), velocity=backend.velocity_field())
+    return path
 
 
 def _needs_solve(scene: Scene, state) -> bool:
