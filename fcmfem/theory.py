@@ -79,8 +79,13 @@ def batchelor_green_ABC(r_over_a, size_ratio: float = 1.0):
 
     r_over_a: centre distance r / a1 (scalar or array); size_ratio = a2 / a1.
     A and B give the radial and tangential parts of the relative velocity (eq 2-25), C the
-    rotation (eq 2-26).  Truncated at O(r^-6) as in the thesis; for equal spheres
-    A = 5/r^3 - 8/r^5 + 25/r^6, B = 16/(3 r^5), C = 25/(2 r^3) - 25/(4 r^6).
+    rotation (eq 2-26, normalised as in eq 2-28).  Truncated at O(r^-6) as in the thesis; for
+    equal spheres A = 5/r^3 - 8/r^5 + 25/r^6, B = 16/(3 r^5), C = 5/(2 r^3) - 25/(4 r^6).
+
+    The thesis prints C = 25 a2^3/(2 r^3): a misprint.  The stresslet S = (20/3) pi mu a^3 E of
+    one sphere rotates the fluid at the other by (5/2)(a/r)^3 r x (E.r)/r^2, which in the
+    normalisation of eq 2-28 is C = (5/2)(a2/r)^3; spectral FCM approaches it (C r^3 = 2.30,
+    2.36, 2.42, 2.48 at r/a = 2.5, 3, 4, 6; tests/test_pair_shear.py).
     Returns (A, B, C) with the shape of r_over_a.
     """
     r = np.asarray(r_over_a, dtype=float)
@@ -89,7 +94,7 @@ def batchelor_green_ABC(r_over_a, size_ratio: float = 1.0):
          - 0.5 * (3.0 * (a1**5 + a2**5) + 5.0 * a1**2 * a2**2 * (a1 + a2)) / r**5
          + 25.0 * a1**3 * a2**3 / r**6)
     B = (a1**5 + a2**5) / r**5 + (5.0 / 3.0) * a1**2 * a2**2 * (a1 + a2) / r**5
-    C = 12.5 * a2**3 / r**3 - 6.25 * a1**3 * a2**3 / r**6
+    C = 2.5 * a2**3 / r**3 - 6.25 * a1**3 * a2**3 / r**6
     return _scalar(A), _scalar(B), _scalar(C)
 
 

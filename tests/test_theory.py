@@ -36,7 +36,7 @@ def test_batchelor_green_far_field():
     A, B, C = theory.batchelor_green_ABC(r)
     np.testing.assert_allclose(A, 5 / r**3 - 8 / r**5 + 25 / r**6, rtol=1e-14)
     np.testing.assert_allclose(B, 16 / (3 * r**5), rtol=1e-14)
-    np.testing.assert_allclose(C, 25 / (2 * r**3) - 25 / (4 * r**6), rtol=1e-14)
+    np.testing.assert_allclose(C, 5 / (2 * r**3) - 25 / (4 * r**6), rtol=1e-14)
     # far field: A ~ 5/r^3 (the stresslet of one sphere), B decays faster
     A, B, _ = theory.batchelor_green_ABC(1e3)
     assert A * 1e9 == pytest.approx(5.0, rel=1e-5) and B < 1e-14
