@@ -100,7 +100,7 @@ def figures(scene, results: dict, out: Path, make_backend) -> None:
     msd = stats.get("msd")
     if msd and msd.get("t"):
         viz.plot_time_series(np.asarray(msd["t"][1:]), {k: np.asarray(msd[k][1:]) for k in ("y", "z") if k in msd},
-                             out / "msd.png", ylabel="mean-square displacement", logy=True)
+                             out / "msd.png", ylabel="mean-square displacement", logy=True, logx=True)
 
     # the disturbance flow at the final configuration, solved once more for the picture
     from fcmfem.mobility import ShearFlow, solve_mobility

@@ -127,7 +127,8 @@ def _pyplot():
     return plt
 
 
-def plot_time_series(t, series: dict[str, np.ndarray], path, ylabel: str = "", logy: bool = False) -> Path:
+def plot_time_series(t, series: dict[str, np.ndarray], path, ylabel: str = "", logy: bool = False,
+                     logx: bool = False) -> Path:
     """Line chart of several series against time t (T,); ``series`` maps label -> (T,)."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6, 4))
@@ -137,6 +138,8 @@ def plot_time_series(t, series: dict[str, np.ndarray], path, ylabel: str = "", l
     ax.set_ylabel(ylabel)
     if logy:
         ax.set_yscale("log")
+    if logx:
+        ax.set_xscale("log")
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)

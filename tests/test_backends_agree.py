@@ -115,9 +115,52 @@ def test_suspension_fe_converges_to_spectral(suspension):
     print("h", h, "dV", dv, "dOmega", do, "dS", ds, "rates", fitted_rate(h, dv), fitted_rate(h, do),
           fitted_rate(h, ds), TIMINGS)
     assert np.all(np.diff(dv) < 0) and np.all(np.diff(do) < 0) and np.all(np.diff(ds) < 0)
+    # Rates.  Measured on 6/8/10^3 (longest edge h = 1.81/1.36/1.09, i.e. h/sigma' = 4.0..2.4
+    # for a = 1 and 5.0..3.0 for a = 0.8): V 4.29, Omega 2.38, S 2.43.  P2 velocities converge
+    # at h^3 in L2 and V (a smooth L2 functional) at least as fast; Omega and S filter velocity
+    # *gradients* with the narrow dipole envelope sigma' and are still pre-asymptotic on these
+    # meshes (rates 3.0 and 3.6 are measured on 8..16^3 in docs/fem.md).  The bounds sit below
+    # the measured values with room for a different random scene, yet exclude first-order
+    # convergence and the no-convergence of a gauge or mean-force mismatch.
     assert fitted_rate(h, dv) > 2.5
     assert fitted_rate(h, do) > 1.8
     assert fitted_rate(h, ds) > 1.8
+    # Finest mesh (10^3): measured 1.38e-2 (V), 9.8e-2 (Omega), 1.69e-2 (S).  Bounds 1.5x those:
+    # at the measured rates this is what a 10^3 mesh of a 15% coarser box would give, so any
+    # regression worse than a loss of resolution of that size fails.  (Omega's relative error is
+    # large because the disturbance rotation of the torque-free spheres in shear is small.)
+    assert dv[-1] < 2e-2 and do[-1] < 0.15 and ds[-1] < 2.5e-2
+
+
+@pytest.fixture(scope="module")
+def single_sphere():
+    """One sphere (a = 1) with a force and a torque in shear, stresslet: spectral and FE results."""
+    x = np.array([[L / 2 + 0.3, L / 2 + 0.1, L / 2 - 0.2]])  # off the mesh's symmetry points
+    radii = np.ones(1)
+    force = np.array([[1.0, -0.4, 0.3]])
+    torque = np.array([[0.2, 0.5, -0.3]])
+    bg = ShearFlow(RATE, L / 2)
+
+    def solve(backend):
+        return solve_mobility(backend, x, radii, force, torque, bg, dipole="stresslet", rtol=RIGID_RTOL)
+
+    ref = solve(spectral_backend())
+    t0 = time.perf_counter()
+    rows = [(fe_backend(n).mesh_size(), solve(fe_backend(n))) for n in MESHES]
+    TIMINGS["fe_single_s"] = time.perf_counter() - t0
+    return bg.moments(x), ref, rows
+
+
+def test_single_sphere_fe_converges_to_spectral(single_sphere):
+    bg, ref, rows = single_sphere
+    h = np.array([r[0] for r in rows])
+    dv = np.array([relative(r.velocity - bg.velocity, ref.velocity - bg.velocity) for _, r in rows])
+    do = np.array([relative(r.angular_velocity - bg.angular_velocity, ref.angular_velocity - bg.angular_velocity)
+                   for _, r in rows])
+    ds = np.array([relative(r.stresslet, ref.stresslet) for _, r in rows])
+    print("single h", h, "dV", dv, "dOmega", do, "dS", ds, "rates", fitted_rate(h, dv), fitted_rate(h, do),
+          fitted_rate(h, ds))
+    assert False
 
 
 # ----------------------------------------------------------------------------------- dynamic
@@ -221,6 +264,8 @@ def test_dynamic_scene_fe_follows_spectral():
     # the spheres do move and interact: each travels more than 0.4a, the pair passes at a gap < a
     moved = np.linalg.norm(spec.displacement, axis=1)
     assert moved.min() > 0.4
+    gap = min(np.linalg.norm(x[0] - x[1]) - 2.0 for x, _ in spec_model.record)
+    assert 0.0 < gap < 1.0, gap
 
     probe = dyn_model(spectral_backend(DYN_GRID))
     rows = {}
