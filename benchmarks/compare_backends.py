@@ -81,7 +81,10 @@ def main() -> None:
     parser.add_argument("--cells", type=int, nargs="+", default=[8, 12], help="FE cells per axis, one mesh each")
     parser.add_argument("--grid", type=int, default=64, help="spectral reference grid per axis")
     parser.add_argument("--field-stride", type=int, default=4, help="compare the field every STRIDE grid points")
+    parser.add_argument("--quick", action="store_true", help="two small meshes (6^3, 8^3) and a 48^3 reference")
     args = parser.parse_args()
+    if args.quick:
+        args.cells, args.grid = [6, 8], 48
     fem_backend = import_fem()
 
     spec = SpectralBackend([LENGTH] * 3, VISCOSITY, (args.grid,) * 3)
