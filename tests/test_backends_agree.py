@@ -2,19 +2,25 @@
 
 Independent truth: the spectral backend solves the same FCM problem (same envelopes, same
 truncation, same gauge: mean force density removed, zero mean fluid velocity) with spectral
-accuracy; on the 48^3 grid used here it agrees with 64^3 to ~1e-9 (measured), so its answer is
-exact at the FE error levels (1e-3..1e-1) compared below.  Nothing in the FE code path is shared
-with it except the envelope definitions in ``forcing`` and the rigidity iteration in ``mobility``.
+accuracy; on the 48^3 grid used here it agrees with 64^3 to ~1e-8 (measured: V 1.3e-8,
+Omega 2.5e-8, S 3.6e-9), so its answer is exact at the FE error levels (1e-3..1e-1) compared
+below.  Nothing in the FE code path is shared with it except the envelope definitions in
+``forcing`` and the rigidity iteration in ``mobility``.
 
-1. Static: a random suspension of 10 spheres (radii 1 and 0.8) in shear with stresslets and a
-   few external forces and torques; the FE-minus-spectral differences of V, Omega, S over three
-   meshes must fall at a fitted rate, and be small on the finest mesh.
+1. Static: a random suspension of 10 spheres (radii 1 and 0.8, volume fraction 0.13) in shear
+   with stresslets and a few external forces and torques, and a single sphere with a force and
+   a torque in shear; the FE-minus-spectral differences of V, Omega, S over three meshes
+   (6^3, 8^3, 10^3 cubes in L = 2 pi) must fall at a fitted rate, and be small on the finest.
 2. Dynamic: three spheres integrated for 1.6 strain units (AB4, dt = 0.2) on both backends;
    the trajectories must agree within a Gronwall bound built from the measured FE velocity
    error, and agree better on the finer mesh.
 
-Both tests share the FE backends (LU: the factorisation is reused over the ~200 solves of the
-dynamic test, and spreading/filtering, not the linear solve, dominates a solve here).
+All tests share the FE backends, built once.  LU (MUMPS) rather than fieldsplit, measured on
+this machine: the suspension solve (16 Stokes solves) takes 0.9 + 16.2 s with fieldsplit and
+4.9 + 4.7 s (setup + solves) with LU on 8^3, 1.7 + 36.1 s and 18.8 + 8.9 s on 10^3; one
+evaluation of the dynamic scene on 8^3 takes 9.4 s with fieldsplit and 1.1 s with LU, and the
+dynamic test needs ~17 per mesh.  With LU, spreading/filtering dominates a solve.
+The whole file runs in ~2 min on 2 loaded cores.
 Envelopes are truncated at 5 sigma (not the default 6) in both backends: at L = 2 pi the default
 cutoff would exceed L/2 for a = 1, and the truncated mass (~1e-5 of the envelope) is the same
 in both backends, so it is part of the model, not an error.
@@ -112,9 +118,8 @@ def test_suspension_fe_converges_to_spectral(suspension):
     do = np.array([relative(r.angular_velocity - bg.angular_velocity, ref.angular_velocity - bg.angular_velocity)
                    for _, r in rows])
     ds = np.array([relative(r.stresslet, ref.stresslet) for _, r in rows])
-    print("h", h, "dV", dv, "dOmega", do, "dS", ds, "rates", fitted_rate(h, dv), fitted_rate(h, do),
-          fitted_rate(h, ds), TIMINGS)
-    assert np.all(np.diff(dv) < 0) and np.all(np.diff(do) < 0) and np.all(np.diff(ds) < 0)
+    info = dict(h=h, dV=dv, dOmega=do, dS=ds, timings=TIMINGS)
+    assert np.all(np.diff(dv) < 0) and np.all(np.diff(do) < 0) and np.all(np.diff(ds) < 0), info
     # Rates.  Measured on 6/8/10^3 (longest edge h = 1.81/1.36/1.09, i.e. h/sigma' = 4.0..2.4
     # for a = 1 and 5.0..3.0 for a = 0.8): V 4.29, Omega 2.38, S 2.43.  P2 velocities converge
     # at h^3 in L2 and V (a smooth L2 functional) at least as fast; Omega and S filter velocity
@@ -122,14 +127,15 @@ def test_suspension_fe_converges_to_spectral(suspension):
     # meshes (rates 3.0 and 3.6 are measured on 8..16^3 in docs/fem.md).  The bounds sit below
     # the measured values with room for a different random scene, yet exclude first-order
     # convergence and the no-convergence of a gauge or mean-force mismatch.
-    assert fitted_rate(h, dv) > 2.5
-    assert fitted_rate(h, do) > 1.8
-    assert fitted_rate(h, ds) > 1.8
+    assert fitted_rate(h, dv) > 2.5, info
+    assert fitted_rate(h, do) > 1.8, info
+    assert fitted_rate(h, ds) > 1.8, info
     # Finest mesh (10^3): measured 1.38e-2 (V), 9.8e-2 (Omega), 1.69e-2 (S).  Bounds 1.5x those:
-    # at the measured rates this is what a 10^3 mesh of a 15% coarser box would give, so any
-    # regression worse than a loss of resolution of that size fails.  (Omega's relative error is
+    # at the measured rates (2.4..4.3) a 1.5x larger error is what a 10-18% coarser mesh gives,
+    # so any regression worse than a loss of resolution of that size fails; the values are
+    # deterministic (fixed seed), only round-off and the rigidity tolerance (1e-7) vary.  (Omega's relative error is
     # large because the disturbance rotation of the torque-free spheres in shear is small.)
-    assert dv[-1] < 2e-2 and do[-1] < 0.15 and ds[-1] < 2.5e-2
+    assert dv[-1] < 2e-2 and do[-1] < 0.15 and ds[-1] < 2.5e-2, info
 
 
 @pytest.fixture(scope="module")
@@ -158,9 +164,18 @@ def test_single_sphere_fe_converges_to_spectral(single_sphere):
     do = np.array([relative(r.angular_velocity - bg.angular_velocity, ref.angular_velocity - bg.angular_velocity)
                    for _, r in rows])
     ds = np.array([relative(r.stresslet, ref.stresslet) for _, r in rows])
-    print("single h", h, "dV", dv, "dOmega", do, "dS", ds, "rates", fitted_rate(h, dv), fitted_rate(h, do),
-          fitted_rate(h, ds))
-    assert False
+    info = dict(h=h, dV=dv, dOmega=do, dS=ds)
+    assert np.all(np.diff(dv) < 0) and np.all(np.diff(do) < 0) and np.all(np.diff(ds) < 0), info
+    # Measured rates on 6/8/10^3: V 6.6 (pre-asymptotic: the error changes sign structure
+    # between meshes, so do not read it as the asymptotic rate), Omega 2.9, S 2.2; bounds as
+    # in the suspension test and for the same reasons.
+    assert fitted_rate(h, dv) > 2.5, info
+    assert fitted_rate(h, do) > 1.8, info
+    assert fitted_rate(h, ds) > 1.8, info
+    # Finest mesh: measured 4.1e-3 (V), 0.175 (Omega: the disturbance rotation here is only the
+    # torque's T/(8 pi mu a^3) ~ 0.025, next to the -rate/2 = -0.5 of the shear; 0.175 of it is
+    # 0.9% of the total rotation rate), 1.30e-2 (S).  Bounds 1.5x, as above.
+    assert dv[-1] < 6e-3 and do[-1] < 0.26 and ds[-1] < 2e-2, info
 
 
 # ----------------------------------------------------------------------------------- dynamic
@@ -170,7 +185,7 @@ DYN_GRID = 32  # spectral grid of the dynamic reference (checked against 48^3 in
 
 
 def dyn_initial() -> np.ndarray:
-    """Two spheres on a shear-collision course (closest approach ~0.5a gap) and a sedimenting third."""
+    """Two spheres on a shear-collision course (closest gap ~0.6a) and a sedimenting third."""
     c = L / 2
     return np.array([[c - 1.6, c + 1.2, c], [c + 1.4, c - 1.2, c + 0.5], [0.9, c + 0.3, c - 2.4]])
 
@@ -244,10 +259,15 @@ def test_dynamic_scene_fe_follows_spectral():
     eps is measured exactly where it enters: at every configuration the FE run evaluated (17
     per run, <= dt = 0.2 apart, i.e. < 0.5 a of motion, under half a cell), against the
     spectral velocity at the same positions; mu is the largest one over three of them (start,
-    middle, end; the trajectories stay within 0.02 of each other).  Both runs use the same AB4/RK4 scheme and step, so
-    their time-discretisation errors cancel to leading order; the full size eta of the spectral
-    run's time error (Richardson estimate from dt/2) is added once per run, 2 eta, to cover
-    what does not cancel.
+    middle, end; the trajectories stay within 0.02 of each other).  Both runs use the same
+    AB4/RK4 scheme and step, so their time-discretisation errors cancel to leading order; the
+    full size eta of the spectral run's time error (Richardson estimate from dt/2) is added once
+    per run, 2 eta, to cover what does not cancel.  No factor is fitted: every term is measured.
+
+    Measured (6^3 / 8^3): |e(T)| = 0.0170 / 0.0077, bound 0.041 / 0.019; eps at the start
+    0.0106 / 0.0051 (eps(0) T = 0.0169 / 0.0082, close to |e(T)|), eps_max 0.0162 / 0.0062;
+    mu = 0.65; eta = 2.7e-3.  Path lengths 1.88, 1.79, 0.42 (a = 1); closest gap of the pair
+    0.59 a (sampled at the evaluations).
     """
     x0 = dyn_initial()
     t_end = DT * STEPS
@@ -281,7 +301,6 @@ def test_dynamic_scene_fe_follows_spectral():
         bound = gronwall_bound(evaluation_times(), np.array(eps), mu, t_end) + 2 * eta
         err = float(np.linalg.norm(st.displacement - spec.displacement))
         rows[n] = dict(err=err, bound=bound, eps0=eps[0], eps_max=max(eps), mu=mu, eta=eta, eps0_T=eps[0] * t_end)
-    print("dynamic", rows, "moved", moved, TIMINGS)
     for n, r in rows.items():
         assert r["err"] <= r["bound"], (n, r)
     # the trajectories converge with the mesh: at least second order in h (the velocities
