@@ -96,26 +96,17 @@ def run_fcm_static(scene: Scene, state, out: Path | None = None) -> dict:
     t0 = time.perf_counter()
     backend = make_backend(scene) if _needs_solve(scene, state) else None
     setup_s = time.perf_counter() - t0
-    force = np.zeros((state.n, 3)) if scene.force is None else scene.force.copy()
     warnings: list[str] = []
-    pair_force = None
-    if scene.model.get("repulsion") is not None and state.n > 1:
-        from .interactions import repulsion_forces
-
-        rep = scene.model["repulsion"]
-        pair_force = repulsion_forces(scene.domain(), state.positions, state.radii, rep["force"], rep["range"])
-        force += pair_force.forces
     t1 = time.perf_counter()
     if backend is None:
         result = solve_mobility(_NoFlow(), state.positions, state.radii, None, None,
                                 ShearFlow(scene.shear_rate, scene.size[1] / 2), scene.model["dipole"])
     else:
+        from .dynamics import build_model
+
+        # the same model as a time step: external forces, repulsion, lubrication, rigidity
         warnings += backend.warnings(state.positions, state.radii)
-        result = solve_mobility(
-            backend, state.positions, state.radii, force, scene.torque,
-            ShearFlow(scene.shear_rate, scene.size[1] / 2), scene.model["dipole"],
-            rtol=scene.solver["rigidity_rtol"], maxiter=scene.solver["rigidity_maxiter"],
-        )
+        result = build_model(scene, state, backend).evaluate(state.positions).mobility
     solve_s = time.perf_counter() - t1
     solver = backend.report() if backend is not None else {"backend": "none", "reason": "nothing forces the fluid"}
     solver.update({"stokes_solves": result.solves, "rigidity_iterations": result.iterations,
@@ -158,7 +149,8 @@ def _needs_solve(scene: Scene, state) -> bool:
     torqued = scene.torque is not None and np.any(scene.torque != 0) and scene.model["dipole"] != "none"
     strained = scene.shear_rate != 0 and scene.model["dipole"] == "stresslet"
     repelled = scene.model.get("repulsion") is not None and state.n > 1
-    return bool(forced or torqued or strained or repelled)
+    lubricated = scene.model.get("lubrication") is not None and state.n > 1 and scene.shear_rate != 0
+    return bool(forced or torqued or strained or repelled or lubricated)
 
 
 class _NoFlow:

@@ -512,6 +512,10 @@ def _check_model(mod: dict, dom: dict, torque, problems: list[str]) -> None:
         if mod.get("restitution", 1.0) > 1.0:
             problems.append(f"model.restitution = {mod['restitution']}: must lie in (0, 1]")
     else:
+        for key in ("repulsion", "lubrication"):
+            rng = (mod.get(key) or {}).get("range")
+            if isinstance(rng, (int, float)) and rng <= 2.0:
+                problems.append(f"model.{key}.range = {rng}: counted in radii, it must exceed contact (2.0)")
         if torque is not None and mod.get("dipole") == "none":
             problems.append("particles.torque needs model.dipole = \"torque\" or \"stresslet\" (dipole = \"none\" drops torques)")
 

@@ -66,6 +66,7 @@ BAD = {
         [], "cannot be placed"),
     "spectral couette": (scene_text(kind="couette", backend="spectral"), [], "periodic boxes only"),
     "memory": (scene_text(cells="[400, 400, 400]"), [], "GB"),
+    "lubrication range": (scene_text(extra="[model]\nlubrication = { range = 1.5 }\n"), [], "must exceed contact"),
     "dps without tau": (scene_text(extra="[model]\nkind = 'dps'\n"), [], "relaxation_time"),
 }
 
