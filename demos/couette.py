@@ -28,7 +28,7 @@ import numpy as np
 
 from fcmfem import viz
 from fcmfem.dynamics import read_trajectory
-from fcmfem.scene import apply_override, parse_scene
+from fcmfem.run import run_table
 
 NAME = "couette"
 log = logging.getLogger(NAME)
@@ -58,34 +58,22 @@ def scene_table(smoke: bool) -> dict:
 
 
 def run(out: Path, smoke: bool = False, overrides: list[str] = ()) -> dict:
-    from fcmfem.run import make_backend, run_scene
-
     out = Path(out)
-    table = scene_table(smoke)
-    for item in overrides:
-        apply_override(table, item)
-    scene = parse_scene(table)
-    results = run_scene(scene, out)
-    figures(scene, results, out, make_backend)
+    scene, results = run_table(scene_table(smoke), out, overrides)
+    figures(scene, results, out)
     check_physics(scene, results)
     return results
 
 
-def figures(scene, results: dict, out: Path, make_backend) -> None:
+def figures(scene, results: dict, out: Path) -> None:
     traj = read_trajectory(out / "trajectory.xyz")
     # x is periodic: unwrap it so each path is continuous in the shear plane
     x = np.unwrap(traj["positions"][:, :, 0] * (2 * np.pi / scene.size[0]), axis=0) * (scene.size[0] / (2 * np.pi))
     xy = np.stack([x, traj["positions"][:, :, 1]], axis=-1)
     viz.plot_trajectories(xy, out / "paths_xy.png", labels=("x", "y"))
 
-    from fcmfem.mobility import ShearFlow, solve_mobility
-
-    backend = make_backend(scene)
     pos, radii = np.asarray(results["positions"]), np.asarray(results["radii"])
-    solve_mobility(backend, pos, radii, background=ShearFlow(scene.shear_rate, scene.size[1] / 2),
-                   dipole=scene.model["dipole"])
-    viz.render_flow_slice(backend, scene.domain(), pos, radii, out / "flow_midplane.png",
-                          resolution=24 if scene.time["steps"] < 50 else 48)
+    viz.render_scene_flow(scene, pos, radii, out / "flow_midplane.png", resolution=24 if scene.time["steps"] < 50 else 48)
 
 
 # ## What the physics must show

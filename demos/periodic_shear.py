@@ -33,7 +33,7 @@ import numpy as np
 from fcmfem import viz
 from fcmfem.dynamics import read_trajectory
 from fcmfem.output import write_json_atomic
-from fcmfem.scene import apply_override, parse_scene
+from fcmfem.run import run_table
 
 NAME = "periodic-shear"
 log = logging.getLogger(NAME)
@@ -65,28 +65,19 @@ def scene_table(smoke: bool) -> dict:
 
 # ## Run
 #
-# `run_scene` validates the scene, places the spheres, integrates and writes `results.json`
+# `run_table` validates the scene, places the spheres, integrates and writes `results.json`
 # (kept current during the run; `fcmfem run ... --resume` continues a killed run).
 
 
 def run(out: Path, smoke: bool = False, overrides: list[str] = ()) -> dict:
-    from fcmfem.run import make_backend, run_scene
-
     out = Path(out)
-    table = scene_table(smoke)
-    for item in overrides:
-        apply_override(table, item)
-    scene = parse_scene(table)
-    results = run_scene(scene, out)
-    figures(scene, results, out, make_backend)
+    scene, results = run_table(scene_table(smoke), out, overrides)
+    figures(scene, results, out)
     check_physics(scene, results)
     return results
 
 
-# ## Figures
-
-
-def figures(scene, results: dict, out: Path, make_backend) -> None:
+def figures(scene, results: dict, out: Path) -> None:
     traj = read_trajectory(out / "trajectory.xyz")
     # paths in the (y, z) plane, unwrapped across the periodic faces for readability
     yz = np.unwrap(traj["positions"][:, :, 1:3] * (2 * np.pi / scene.size[1:3]), axis=0)
@@ -103,15 +94,8 @@ def figures(scene, results: dict, out: Path, make_backend) -> None:
                              out / "msd.png", ylabel="mean-square displacement", logy=True, logx=True)
 
     # the disturbance flow at the final configuration, solved once more for the picture
-    from fcmfem.mobility import ShearFlow, solve_mobility
-
-    backend = make_backend(scene)
-    pos = np.asarray(results["positions"])
-    radii = np.asarray(results["radii"])
-    solve_mobility(backend, pos, radii, background=ShearFlow(scene.shear_rate, scene.size[1] / 2),
-                   dipole=scene.model["dipole"])
-    viz.render_flow_slice(backend, scene.domain(), pos, radii, out / "flow_midplane.png",
-                          resolution=24 if scene.time["steps"] < 50 else 64)
+    pos, radii = np.asarray(results["positions"]), np.asarray(results["radii"])
+    viz.render_scene_flow(scene, pos, radii, out / "flow_midplane.png", resolution=24 if scene.time["steps"] < 50 else 64)
 
 
 # ## What the physics must show
@@ -119,7 +103,8 @@ def figures(scene, results: dict, out: Path, make_backend) -> None:
 # Particles are carried by the shear: a least-squares fit of $V_x$ against $y$ recovers the
 # imposed rate (to within the particle-induced fluctuations, a few percent at $\phi = 0.1$),
 # rigid spheres raise the viscosity above the fluid's ($\mu_{eff}/\mu > 1 + 2.5\phi \cdot 0.5$
-# allows for the small-sample noise of a smoke run), and the barrier keeps every pair apart.
+# allows for the small-sample noise of a smoke run).  Overlaps the barrier lets through at this
+# time step are reported in `results.json` under `warnings`.
 
 
 def check_physics(scene, results: dict) -> None:

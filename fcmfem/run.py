@@ -91,6 +91,16 @@ def run_scene(scene: Scene, out: Path, resume: bool = False) -> dict:
     return results
 
 
+def run_table(table: dict, out: Path, overrides: list[str] = ()) -> tuple[Scene, dict]:
+    """Run a scene given as a nested dict (a demo's), after ``--set`` overrides; returns both."""
+    from .scene import apply_override, parse_scene
+
+    for item in overrides:
+        apply_override(table, item)
+    scene = parse_scene(table)
+    return scene, run_scene(scene, Path(out))
+
+
 def run_fcm_static(scene: Scene, state, out: Path | None = None) -> dict:
     """One mobility solve of the given configuration (``time.steps = 0``)."""
     t0 = time.perf_counter()

@@ -92,6 +92,17 @@ def render_flow_slice(
     return Path(path)
 
 
+def render_scene_flow(scene, positions: np.ndarray, radii: np.ndarray, path, resolution: int = 64) -> Path:
+    """Solve a scene's FCM flow once at ``positions`` and render its mid-plane (z) to ``path``."""
+    from .mobility import ShearFlow, solve_mobility
+    from .run import make_backend
+
+    backend = make_backend(scene)
+    solve_mobility(backend, positions, radii, background=ShearFlow(scene.shear_rate, scene.size[1] / 2),
+                   dipole=scene.model["dipole"])
+    return render_flow_slice(backend, scene.domain(), positions, radii, path, resolution=resolution)
+
+
 def _draw_slice(job: dict) -> None:
     """Draw a sampled plane (see ``render_flow_slice``); runs in its own process."""
     pv = _pyvista()
