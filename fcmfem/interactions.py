@@ -189,16 +189,9 @@ class RepulsionBarrier:
         return np.where(r < r_ref, self.force * w**2 * r / contact, 0.0)
 
 
-@dataclass
-class Interaction:
-    """Pair-interaction forces of one configuration.
+class _PairSummary:
+    """``dipole`` and ``pairs`` of a result that carries ``pair_forces`` (a PairForces)."""
 
-    Attributes:
-        forces: (N,3) total force on each particle (the monopoles to add).
-        pair_forces: the particle-particle pairs and their forces.
-    """
-
-    forces: np.ndarray
     pair_forces: PairForces
 
     @property
@@ -210,6 +203,19 @@ class Interaction:
     def pairs(self) -> int:
         """Number of interacting pairs."""
         return len(self.pair_forces)
+
+
+@dataclass
+class Interaction(_PairSummary):
+    """Pair-interaction forces of one configuration.
+
+    Attributes:
+        forces: (N,3) total force on each particle (the monopoles to add).
+        pair_forces: the particle-particle pairs and their forces.
+    """
+
+    forces: np.ndarray
+    pair_forces: PairForces
 
 
 def repulsion_forces(
@@ -583,7 +589,7 @@ def lubricated_velocities(
 
 
 @dataclass
-class LubricatedMobility:
+class LubricatedMobility(_PairSummary):
     """``lubricated_mobility``'s answer: a ``mobility.MobilityResult`` and the pair forces.
 
     Attributes:
@@ -595,16 +601,6 @@ class LubricatedMobility:
     mobility: object
     pair_forces: PairForces
     gmres_iterations: int = 0
-
-    @property
-    def dipole(self) -> np.ndarray:
-        """(3,3) pair-force dipole of the lubrication forces."""
-        return self.pair_forces.dipole()
-
-    @property
-    def pairs(self) -> int:
-        """Number of lubricated pairs."""
-        return len(self.pair_forces)
 
 
 def lubricated_mobility(
