@@ -1,24 +1,28 @@
 """Cost of the FE Stokes solves as the mesh is refined, for several linear-solver set-ups.
 
-Scene: one sphere (a = 1, unit force along x) in a triply periodic box of side 2 pi, the
-DESIGN.md prototype.  For each n^3 mesh and configuration the table gives the set-up time
-(assembly, AMG hierarchy or factorisation), the time of a repeated solve (median of a few
-solves with the particle moved, so each is a fresh right-hand side), the Krylov iterations,
-the part of it spent in the linear solve (linear_s; the rest is spreading and filtering on the
-envelope's quadrature points, here rebuilt for each new position), the cost per dof of the
-whole solve, and the error of V against the exact periodic FCM value (Fourier sums), so that
-speed is never read without accuracy.
+Scene: one sphere (a = 1) in a triply periodic box of side 2 pi, the DESIGN.md prototype.
+For each n^3 mesh and configuration the table gives the set-up time (assembly, multigrid
+hierarchy or factorisation), the time of a repeated solve (solve_s, us/dof: median over
+solves of one configuration with a new force each, as the Stokes solves of a rigidity
+iteration or of a time step's stages; spreading, linear solve, filtering), the Krylov
+iterations, the part spent in the linear solve (linear_s, lin_us), the time of a solve at a
+new position (moved_s: the envelope's quadrature pairs rebuilt, which happens once per
+configuration), and the error of V against the exact periodic FCM value (Fourier sums), so
+that speed is never read without accuracy.  With L = 2 pi the envelope (cutoff 6 sigma =
+3.4a) reaches 2/3 of the box, so spreading and filtering here cost far more per dof than in a
+suspension of small particles.
 
-Measured (2026-12-12, loaded 2-core machine, 1 process): the default fieldsplit is 1.2x / 1.8x /
-1.9x faster per solve than the baseline on 8^3 / 12^3 / 16^3 (92 us/dof at 113k dofs); LU
-re-solves cost 8-13 us/dof (3-7 us/dof in the linear solve) on 15k-49k dofs but factorising
-took 11-15 s (15k) and 150 s (49k dofs), growing ~ dofs^2.
+Measured: see docs/fem.md ("Solver cost"), which quotes this script's output.
 
 Configurations:
-  baseline    MINRES, GAMG defaults on the velocity block, Jacobi on the pressure mass matrix
-              (the straightforward set-up, 40-120 us/dof per solve in DESIGN.md)
-  fieldsplit  the backend default: MINRES, one GAMG V-cycle with one SOR sweep per level
-  hypre       MINRES, one BoomerAMG V-cycle (HMIS, ext+i, P_max 4, threshold 0.5)
+  baseline    the straightforward set-up: MINRES, GAMG defaults on the velocity block as
+              assembled (dense 3x3 node blocks, 73% explicit zeros), Jacobi on the pressure mass
+              matrix (40-120 us/dof per solve in DESIGN.md)
+  gamg        MINRES, explicit zeros dropped, one GAMG V-cycle on P2 with one SOR sweep per level
+  hypre       MINRES, explicit zeros dropped, one BoomerAMG V-cycle (HMIS, ext+i, P_max 4,
+              threshold 0.5, one level of aggressive coarsening)
+  fieldsplit  the backend default: MINRES, explicit zeros dropped, two-level P2 -> P1
+              p-multigrid on the velocity block (forward/backward Gauss-Seidel, GAMG on P1)
   lu          MUMPS LDL^T of the whole Stokes matrix, factorised once, re-used per solve
 
 Run (one process, or two as in the 2-core target):
@@ -29,6 +33,7 @@ Run (one process, or two as in the 2-core target):
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 import statistics
 import sys
@@ -43,49 +48,72 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 import fourier_fcm  # noqa: E402
 
+from fcmfem import stokes  # noqa: E402
 from fcmfem.stokes import FEMBackend  # noqa: E402
 
 L = 2 * np.pi
+GAMG_P2 = {"fieldsplit_u_pc_type": "gamg", "fieldsplit_u_mg_levels_ksp_type": "richardson",
+           "fieldsplit_u_mg_levels_pc_type": "sor", "fieldsplit_u_mg_levels_ksp_max_it": 1}
+#: name -> (linear, PETSc options, drop the velocity block's explicit zeros)
 CONFIGS = {
-    "baseline": ("fieldsplit", {"fieldsplit_u_mg_levels_ksp_type": "chebyshev",
+    "baseline": ("fieldsplit", {"fieldsplit_u_pc_type": "gamg",
+                                "fieldsplit_u_mg_levels_ksp_type": "chebyshev",
                                 "fieldsplit_u_mg_levels_pc_type": "jacobi",
-                                "fieldsplit_u_mg_levels_ksp_max_it": 2}),
+                                "fieldsplit_u_mg_levels_ksp_max_it": 2}, False),
+    "gamg": ("fieldsplit", GAMG_P2, True),
     "hypre": ("fieldsplit", {"fieldsplit_u_pc_type": "hypre", "fieldsplit_u_pc_hypre_type": "boomeramg",
                              "fieldsplit_u_pc_hypre_boomeramg_coarsen_type": "HMIS",
                              "fieldsplit_u_pc_hypre_boomeramg_interp_type": "ext+i",
                              "fieldsplit_u_pc_hypre_boomeramg_P_max": 4,
-                             "fieldsplit_u_pc_hypre_boomeramg_strong_threshold": 0.5}),
-    "fieldsplit": ("fieldsplit", {}),
-    "lu": ("lu", {}),
+                             "fieldsplit_u_pc_hypre_boomeramg_agg_nl": 1,
+                             "fieldsplit_u_pc_hypre_boomeramg_strong_threshold": 0.5}, True),
+    "fieldsplit": ("fieldsplit", {}, True),
+    "lu": ("lu", {}, True),
 }
 
 
 def measure(n: int, name: str, repeats: int, rtol: float, comm) -> dict:
     """Set-up and per-solve cost of configuration ``name`` on an n^3 periodic mesh."""
-    linear, options = CONFIGS[name]
+    linear, options, drop = CONFIGS[name]
+    stokes.DROP_ZEROS = drop
     t0 = time.perf_counter()
     be = FEMBackend("periodic", [L, L, L], 1.0, cells=(n, n, n), linear=linear, rtol=rtol,
                     petsc_options=options, comm=comm)
     setup = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
-    radii, force = np.array([1.0]), np.array([[1.0, 0.0, 0.0]])
+    radii = np.array([1.0])
     centre = np.array([[L / 2 + 0.3, L / 2 + 0.1, L / 2 - 0.2]])
-    times, its, linear_times = [], [], []
-    for k in range(repeats + 1):
-        pos = centre + 0.05 * k
+
+    def timed(pos, force):
         t = time.perf_counter()
         m = be.solve(pos, radii, force, None)
-        dt = comm.allreduce(time.perf_counter() - t, op=MPI.MAX)
-        if k > 0:  # the first solve also builds the quadrature rule cache
-            times.append(dt)
-            its.append(be.stats.iterations)
-            linear_times.append(comm.allreduce(be.stats.seconds, op=MPI.MAX))
+        return m, comm.allreduce(time.perf_counter() - t, op=MPI.MAX)
+
+    # First solve: builds the envelope's quadrature pairs (and the rule cache).  Then the
+    # repeated solves of one configuration, as in a rigidity iteration or the stages of a
+    # time step: a new force (right-hand side) each time, pairs reused.  Last, one solve at a
+    # new position, which rebuilds the pairs.
+    timed(centre, np.array([[1.0, 0.0, 0.0]]))
+    times, its, linear_times = [], [], []
+    for k in range(repeats):
+        force = np.array([[np.cos(0.3 * k), np.sin(0.3 * k), 0.2]])
+        m, dt = timed(centre, force)
+        times.append(dt)
+        its.append(be.stats.iterations)
+        linear_times.append(comm.allreduce(be.stats.seconds, op=MPI.MAX))
+    pos = centre + 0.05
+    m, moved = timed(pos, force)
     exact = fourier_fcm.moments([L] * 3, 1.0, pos, radii, force, None).velocity
     err = float(np.abs(m.velocity - exact).max() / np.abs(exact).max())
     solve = statistics.median(times)
-    return {"n": n, "config": name, "dofs": be.dofs, "setup_s": setup, "solve_s": solve,
+    dofs, h = be.dofs, be.mesh_size()
+    be.close()
+    gc.collect()  # the rest of the backend, at the same point on every process
+    comm.Barrier()
+    return {"n": n, "config": name, "dofs": dofs, "setup_s": setup, "solve_s": solve, "moved_s": moved,
             "linear_s": statistics.median(linear_times),
-            "its": int(statistics.median(its)), "us_per_dof": 1e6 * solve / be.dofs, "V_error": err,
-            "h": be.mesh_size()}
+            "its": int(statistics.median(its)), "us_per_dof": 1e6 * solve / dofs,
+            "linear_us_per_dof": 1e6 * statistics.median(linear_times) / dofs, "V_error": err,
+            "h": h}
 
 
 def main(argv=None) -> None:
@@ -105,7 +133,7 @@ def main(argv=None) -> None:
     say = print if comm.rank == 0 else (lambda *x, **k: None)
     say(f"# FE Stokes solver benchmark, {comm.size} process(es), periodic box 2 pi, a = 1, rtol {a.rtol:g}")
     say(f"{'n':>3} {'config':>10} {'dofs':>8} {'h':>6} {'setup_s':>8} {'solve_s':>8} {'its':>5} "
-        f"{'linear_s':>8} {'us/dof':>7} {'V_error':>8}")
+        f"{'linear_s':>8} {'us/dof':>7} {'lin_us':>7} {'moved_s':>8} {'V_error':>8}")
     for n in cells:
         for name in a.configs:
             if name == "lu" and n > lu_max:
@@ -114,19 +142,20 @@ def main(argv=None) -> None:
             r = measure(n, name, a.repeats, a.rtol, comm)
             rows.append(r)
             say(f"{r['n']:3d} {r['config']:>10} {r['dofs']:8d} {r['h']:6.3f} {r['setup_s']:8.2f} {r['solve_s']:8.3f} "
-                f"{r['its']:5d} {r['linear_s']:8.3f} {r['us_per_dof']:7.1f} {r['V_error']:8.1e}", flush=True)
+                f"{r['its']:5d} {r['linear_s']:8.3f} {r['us_per_dof']:7.1f} {r['linear_us_per_dof']:7.1f} {r['moved_s']:8.3f} {r['V_error']:8.1e}", flush=True)
     say("\n# ratios measured in this run (time per repeated solve)")
     for n in cells:
         by = {r["config"]: r for r in rows if r["n"] == n}
         if "baseline" in by:
-            for other in ("fieldsplit", "hypre", "lu"):
+            for other in ("gamg", "hypre", "fieldsplit", "lu"):
                 if other in by:
                     say(f"n={n:3d}: baseline / {other} = {by['baseline']['solve_s'] / by[other]['solve_s']:.2f}")
     target = [r for r in rows if r["dofs"] >= 100_000]
     if target:
         best = min(target, key=lambda r: r["us_per_dof"])
         say(f"\n# target: <= 10 us/dof per repeated solve at >= 100k dofs; best here {best['us_per_dof']:.1f} "
-            f"us/dof ({best['config']}, n={best['n']}, {best['dofs']} dofs, {comm.size} process(es))")
+            f"us/dof, {best['linear_us_per_dof']:.1f} us/dof of it in the linear solve "
+            f"({best['config']}, n={best['n']}, {best['dofs']} dofs, {comm.size} process(es))")
 
 
 if __name__ == "__main__":

@@ -434,6 +434,7 @@ def _new_statistics(scene, state, domain):
     return SuspensionStatistics(
         volume=float(np.prod(scene.size)), viscosity=scene.viscosity, shear_rate=scene.shear_rate,
         radii=state.radii, species=state.species, domain=domain,
+        max_lag=scene.output["max_lag"], msd_stride=scene.output["msd_stride"],
     )
 
 

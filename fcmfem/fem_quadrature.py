@@ -37,16 +37,17 @@ log = logging.getLogger(__name__)
 MIN_DEGREE, MAX_DEGREE = 4, 12
 
 
-def automatic_degree(h: float, sigma_dipole: float) -> int:
+def automatic_degree(h: float, sigma_dipole: float, element_degree: int = 2) -> int:
     """Quadrature degree that resolves the narrowest envelope on cells of edge length h.
 
     Measured on structured box meshes (envelope mass and second moment of Delta' at random
     centres): h/sigma' = 4 needs degree 8 for 2e-5, h/sigma' = 3 degree 6 for 2e-5 and
     degree 8 for 3e-7, h/sigma' = 2 degree 4 for 7e-8.  p = 2 + 2 ceil(h / sigma') keeps
     one degree in hand (the integrands are Gaussians times P2 basis functions, locally less
-    smooth than the total mass), within [MIN_DEGREE, MAX_DEGREE].
+    smooth than the total mass), within [MIN_DEGREE, MAX_DEGREE]; higher-degree bases add
+    their extra polynomial degree.
     """
-    p = 2 + 2 * int(np.ceil(h / sigma_dipole))
+    p = 2 + 2 * int(np.ceil(h / sigma_dipole)) + max(element_degree - 2, 0)
     return int(min(max(p, MIN_DEGREE), MAX_DEGREE))
 
 
@@ -76,11 +77,14 @@ class ReferenceRule:
 def lagrange_element(degree: int):
     """The basix Lagrange element DOLFINx 0.5 builds for ``ufl.FiniteElement("Lagrange", tet, degree)``.
 
-    Degrees 1 and 2 have at most one dof per edge and none on faces, so the dof layout needs
-    no orientation-dependent permutation and the reference tabulation holds on every cell.
+    Degrees 1 and 2 have at most one dof per edge and none on faces.  From degree 3 on, the
+    edge and face dofs depend on the cell's orientation, but for Lagrange elements DOLFINx
+    bakes those permutations into the dofmap (``needs_dof_transformations`` is False), so the
+    reference tabulation holds on every cell with the dofmap's numbering
+    (tests/test_fem_stokes.py checks spreading against DOLFINx's own assembly for P2 and P3).
     """
-    if degree not in (1, 2):
-        raise NotImplementedError("envelope quadrature supports Lagrange degree 1 and 2 (Taylor-Hood P2-P1)")
+    if degree not in (1, 2, 3):
+        raise NotImplementedError("envelope quadrature supports Lagrange degrees 1-3 (Taylor-Hood P2-P1, P3-P2)")
     return basix.create_element(basix.ElementFamily.P, basix.CellType.tetrahedron, degree,
                                 basix.LagrangeVariant.gll_warped)
 
@@ -185,7 +189,10 @@ class EnvelopeQuadrature:
     def physical_points(self, cells: np.ndarray, rule: ReferenceRule) -> np.ndarray:
         """Quadrature points of ``cells``: (len(cells), Q, 3)."""
         v0 = self.vertices[cells, 0, :]
-        return v0[:, None, :] + np.einsum("cij,qj->cqi", self.jacobian[cells], rule.points)
+        # one (3C,3) x (3,Q) product: einsum's loop is ~10x slower on the 10^4-10^5 cells an
+        # envelope can touch
+        jx = (self.jacobian[cells].reshape(-1, 3) @ rule.points.T).reshape(len(cells), 3, -1)
+        return v0[:, None, :] + jx.transpose(0, 2, 1)
 
     def images(self, pid: np.ndarray, d0: np.ndarray, cutoff: float) -> tuple[np.ndarray, np.ndarray]:
         """Every image displacement within ``cutoff`` of minimum-image displacements d0 (P,3).
@@ -265,7 +272,9 @@ class EnvelopeQuadrature:
         f_point = np.stack([np.bincount(pairs.point, weights=f_pair[:, k], minlength=npts) for k in range(3)],
                            axis=1)
         wf = (f_point * pairs.point_weight[:, None]).reshape(pairs.cells.size, nq, 3)
-        b_cell = np.einsum("cqk,qi->cik", wf, pairs.rule.basis)  # (U,D,3)
+        # (U,D,3) as one (3U,Q) x (Q,D) product
+        b_cell = (wf.transpose(0, 2, 1).reshape(-1, nq) @ pairs.rule.basis).reshape(
+            pairs.cells.size, 3, -1).transpose(0, 2, 1)
         b = np.zeros((ndofs, 3))
         dofs = self.cell_dofs[pairs.cells].reshape(-1)
         for k in range(3):
@@ -275,7 +284,9 @@ class EnvelopeQuadrature:
     def evaluate(self, pairs: PairSet, u_blocks: np.ndarray) -> np.ndarray:
         """Velocity at each pair's point from block values u_blocks (ndofs,3): (P,3)."""
         u_cell = u_blocks[self.cell_dofs[pairs.cells]]  # (U,D,3)
-        u_point = np.einsum("qi,cik->cqk", pairs.rule.basis, u_cell).reshape(-1, 3)
+        nq, nd = pairs.rule.basis.shape
+        u_point = (u_cell.transpose(0, 2, 1).reshape(-1, nd) @ pairs.rule.basis.T).reshape(
+            -1, 3, nq).transpose(0, 2, 1).reshape(-1, 3)
         return u_point[pairs.point]
 
     def filter(self, pairs: PairSet, env: forcing.Envelopes, u_blocks: np.ndarray,

@@ -98,6 +98,8 @@ SCHEMA: dict[str, dict[str, tuple[str, Any]]] = {
         "every": ("int+", 10),
         "fields": ("bool", False),
         "trajectory": ("bool", True),
+        "max_lag": ("int+", 256),
+        "msd_stride": ("int+", 1),
     },
 }
 FREE_TABLES = {"solver.petsc_options"}
@@ -541,8 +543,8 @@ def _default_repulsion(rep: dict, viscosity, dom: dict, radius, random, problems
 def _check_solver(sol: dict, dom: dict, problems: list[str]) -> None:
     if sol.get("backend") == "spectral" and dom.get("kind") == "couette":
         problems.append('solver.backend = "spectral" solves periodic boxes only; use backend = "fem" for couette walls')
-    if sol.get("degree", 2) < 2:
-        problems.append("solver.degree must be >= 2 (Taylor-Hood P2-P1 or higher)")
+    if sol.get("degree", 2) not in (2, 3):
+        problems.append(f"solver.degree = {sol.get('degree')}: use 2 (Taylor-Hood P2-P1) or 3 (P3-P2)")
     mesh = sol.get("mesh")
     if mesh is not None and not Path(mesh).is_file():
         problems.append(f"solver.mesh = {mesh!r}: file not found")

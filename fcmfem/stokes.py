@@ -4,7 +4,7 @@ The disturbance flow u' of N Gaussian particles solves (thesis eqs 2-1, 2-2, 2-9
 
     -mu lap u' + grad p = f - <f>_conv,     div u' = 0,
 
-in the box [0,Lx]x[0,Ly]x[0,Lz] with Taylor-Hood P2-P1 elements (``degree`` = 2):
+in the box [0,Lx]x[0,Ly]x[0,Lz] with Taylor-Hood P2-P1 (``degree`` = 2) or P3-P2 elements:
 
 * ``kind="periodic"``: triply periodic.  The mean force density is removed (the spectral
   k = 0 mode) and the velocity is reported in the gauge of zero mean fluid velocity, the
@@ -46,11 +46,15 @@ Linear solvers, set up once per backend (operator assembly, AMG hierarchy or fac
   fixed by pinning one velocity node (periodic) and one pressure dof instead of a nullspace;
   the factorisation is reused for every right-hand side.  Pinning is exact here: the
   right-hand side is orthogonal to the nullspace, so the dropped equations hold anyway.
-* ``"fieldsplit"``: MINRES with the block-diagonal preconditioner diag(AMG(A_uu), M_p / mu)
-  (one GAMG V-cycle, Jacobi on the pressure mass matrix), nullspaces (constant velocities
-  in the periodic box, constant pressure) that vanish on slave dofs; slave rows carry a unit
-  diagonal in both diagonal blocks.
-User PETSc options (``petsc_options``, without prefix) override the defaults.
+* ``"fieldsplit"``: MINRES with the block-diagonal preconditioner diag(MG(A_uu), M_p / mu):
+  one V-cycle of a two-level P2 -> P1 multigrid on the velocity block (Gauss-Seidel on P2,
+  GAMG on the Galerkin P1 operator, ``_p_multigrid``) and Jacobi on the pressure mass matrix;
+  nullspaces (constant velocities in the periodic box, constant pressure) that vanish on slave
+  dofs; slave rows carry a unit diagonal in both diagonal blocks.  The velocity block is
+  assembled from the grad:grad form, whose components do not couple, and its explicit zeros
+  are dropped (``drop_zeros``): three quarters of the entries a blocked space stores.
+User PETSc options (``petsc_options``, without prefix) override the defaults; setting
+``fieldsplit_u_pc_type`` to anything but ``mg`` drops the multigrid defaults with it.
 """
 
 from __future__ import annotations
@@ -77,6 +81,8 @@ from .meshes import box_mesh, bounding_box, read_gmsh
 log = logging.getLogger(__name__)
 
 KINDS = ("periodic", "couette")
+#: Velocity degrees: Taylor-Hood P2-P1 and P3-P2 (the envelope quadrature's Lagrange bases).
+DEGREES = (2, 3)
 LINEAR = ("fieldsplit", "lu")
 NET_FORCE = ("flux", "balanced", "walls")
 
@@ -106,19 +112,72 @@ DEFAULT_OPTIONS = {
         "pc_type": "fieldsplit",
         "pc_fieldsplit_type": "additive",
         "fieldsplit_u_ksp_type": "preonly",
-        # one GAMG V-cycle with a single SOR sweep as smoother: 78 MINRES iterations against 80
-        # with the default Chebyshev(2)/Jacobi smoother at less work per level; BoomerAMG (HMIS,
-        # ext+i, P_max 4) needed only 46-55 iterations but cost as much or more per solve.  The
-        # differences are within the +-40% noise of the loaded 2-core machine (bench_fem_solver.py)
-        "fieldsplit_u_pc_type": "gamg",
+        # Velocity block: two-level p-multigrid, P2 smoothed by one symmetric SOR sweep, the coarse
+        # level the Galerkin P1 operator on the same mesh (``_p_multigrid``) with one GAMG
+        # V-cycle.  GAMG straight on P2 aggregates the quadratic stencil poorly: on 49k dofs
+        # it needed 92 MINRES iterations against 46 here, at 2x the time per solve
+        # (bench_fem_solver.py, configurations "gamg" and "fieldsplit").
+        "fieldsplit_u_pc_type": "mg",
+        "fieldsplit_u_pc_mg_levels": 2,
+        # a forward Gauss-Seidel sweep before the coarse correction and a backward one after
+        # keep the V-cycle symmetric (MINRES needs it) at half the work of symmetric SOR on
+        # both sides: 52 iterations against 49, 25% less time per solve; Chebyshev(2)/SOR
+        # needed 47 at 1.7x the time
+        "fieldsplit_u_pc_mg_distinct_smoothup": True,
         "fieldsplit_u_mg_levels_ksp_type": "richardson",
         "fieldsplit_u_mg_levels_pc_type": "sor",
+        "fieldsplit_u_mg_levels_pc_sor_local_forward": True,
         "fieldsplit_u_mg_levels_ksp_max_it": 1,
+        "fieldsplit_u_mg_levels_up_ksp_type": "richardson",
+        "fieldsplit_u_mg_levels_up_pc_type": "sor",
+        "fieldsplit_u_mg_levels_up_pc_sor_local_backward": True,
+        "fieldsplit_u_mg_levels_up_ksp_max_it": 1,
+        "fieldsplit_u_mg_coarse_ksp_type": "preonly",
+        "fieldsplit_u_mg_coarse_pc_type": "gamg",
+        "fieldsplit_u_mg_coarse_mg_levels_ksp_type": "richardson",
+        "fieldsplit_u_mg_coarse_mg_levels_pc_type": "sor",
+        "fieldsplit_u_mg_coarse_mg_levels_ksp_max_it": 1,
         "fieldsplit_p_ksp_type": "preonly",
         "fieldsplit_p_pc_type": "jacobi",
         "ksp_max_it": 2000,
     },
 }
+
+
+#: Drop the explicit zeros of the assembled velocity block (see ``drop_zeros``); False only to
+#: measure what they cost (bench_fem_solver.py).
+DROP_ZEROS = True
+
+
+def drop_zeros(mat: PETSc.Mat, rtol: float = 1e-12) -> PETSc.Mat:
+    """Copy of an assembled AIJ matrix without its (numerically) zero entries.
+
+    The grad:grad velocity block of a blocked (bs = 3) space is stored with dense 3x3 node
+    blocks although the components do not couple: about 73% of its entries are zeros on a P2
+    box mesh, and every product and smoothing sweep would pay for them.  Entries below
+    ``rtol`` times the largest magnitude of their row are dropped; the diagonal is kept.
+    """
+    (r0, r1) = mat.getOwnershipRange()
+    indptr, cols, vals = mat.getValuesCSR()
+    rows = np.repeat(np.arange(r0, r1), np.diff(indptr))
+    scale = np.maximum.reduceat(np.abs(vals), indptr[:-1]) if vals.size else np.zeros(0)
+    keep = (np.abs(vals) > rtol * np.repeat(scale, np.diff(indptr))) | (cols == rows)
+    counts = np.add.reduceat(keep.astype(np.int64), indptr[:-1]) if vals.size else np.zeros(r1 - r0, np.int64)
+    new_indptr = np.concatenate([[0], np.cumsum(counts)]).astype(PETSc.IntType)
+    out = PETSc.Mat().createAIJ(size=mat.getSizes(), csr=(new_indptr, cols[keep].astype(PETSc.IntType), vals[keep]),
+                                comm=mat.getComm())
+    out.assemble()
+    return out
+
+
+def _diagonal(sizes, diag: np.ndarray, comm) -> PETSc.Mat:
+    """Square AIJ matrix with the owned diagonal ``diag`` and the layout ``sizes`` (local, global)."""
+    mat = PETSc.Mat().createAIJ(size=(sizes, sizes), nnz=1, comm=comm)
+    r0, r1 = mat.getOwnershipRange()
+    for k, value in zip(range(r0, r1), diag):
+        mat.setValue(k, k, value)
+    mat.assemble()
+    return mat
 
 
 @dataclass
@@ -263,7 +322,7 @@ class FEMBackend:
         viscosity: fluid viscosity mu.
         cells: structured mesh cubes per axis (each split into 6 tetrahedra), unless ``mesh``.
         mesh: path to a gmsh .msh file of the same box (e.g. from meshes/couette_graded.py).
-        degree: velocity degree (2: P2-P1).
+        degree: velocity degree (2: P2-P1, 3: P3-P2).
         linear: "fieldsplit" (MINRES, block preconditioner) or "lu" (MUMPS, factorised once).
         rtol: Krylov relative tolerance (fieldsplit).
         petsc_options: extra PETSc options (no prefix) overriding the defaults.
@@ -295,8 +354,8 @@ class FEMBackend:
             raise ValueError(f"linear must be one of {LINEAR}, got {linear!r}")
         if net_force not in NET_FORCE:
             raise ValueError(f"net_force must be one of {NET_FORCE}, got {net_force!r}")
-        if degree != 2:
-            raise NotImplementedError("only Taylor-Hood P2-P1 (degree=2) is implemented")
+        if degree not in DEGREES:
+            raise NotImplementedError(f"Taylor-Hood velocity degree must be one of {DEGREES}, got {degree}")
         t0 = time.perf_counter()
         self.kind, self.linear, self.degree = kind, linear, degree
         self.size = np.asarray(size, dtype=float).reshape(3)
@@ -414,6 +473,8 @@ class FEMBackend:
         b00.assemble()
         a00_c = b00.PtAP(ku)
         a00_c.axpy(1.0, self.cv.slave_diagonal(), structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
+        if DROP_ZEROS:
+            a00_c = drop_zeros(a00_c)
         if a00_c.getBlockSize() != 3:
             a00_c.setBlockSize(3)  # the AMG aggregates the three velocity components per node
         b01 = fem.petsc.assemble_matrix(a01, bcs=bcs_u + self.bcs_pin_p)
@@ -446,7 +507,12 @@ class FEMBackend:
     def _build_solver(self, user_options: dict) -> None:
         t0 = time.perf_counter()
         self.prefix = f"fcmfem_stokes_{id(self)}_"
-        options = {**DEFAULT_OPTIONS[self.linear], **user_options}
+        defaults = dict(DEFAULT_OPTIONS[self.linear])
+        if str(user_options.get("fieldsplit_u_pc_type", "mg")) != "mg":
+            # the multigrid defaults would configure a user's GAMG (itself a PCMG) as well
+            defaults = {k: v for k, v in defaults.items()
+                        if not k.startswith(("fieldsplit_u_pc_mg_", "fieldsplit_u_mg_"))}
+        options = {**defaults, **user_options}
         if self.linear == "fieldsplit":
             options.setdefault("ksp_rtol", self.rtol)
         opts = PETSc.Options()
@@ -470,6 +536,11 @@ class FEMBackend:
             pc.setFieldSplitIS(("u", isets[0]), ("p", isets[1]))
             self._set_nullspace()
         ksp.setFromOptions()
+        if self.linear == "fieldsplit":
+            ksp.getPC().setUp()  # creates the split KSPs (their PCs are set up at ksp.setUp)
+            pc_u = ksp.getPC().getFieldSplitSubKSP()[0].getPC()
+            if pc_u.getType() == "mg":
+                self._p_multigrid(pc_u)
         self.ksp = ksp
         self.convert_seconds = time.perf_counter() - t0
         t1 = time.perf_counter()
@@ -479,6 +550,48 @@ class FEMBackend:
                 sub.setUp()
         self.factor_seconds = time.perf_counter() - t1
         log.info("linear solver %s set up in %.2f s", self.linear, self.factor_seconds)
+
+    def _p_multigrid(self, pc: PETSc.PC) -> None:
+        """Make a PCMG of ``pc_mg_levels`` = 2 a P2 -> P1 multigrid on the velocity block.
+
+        Interpolation P = D_f I K_1 D_c: I interpolates vector P1 into P2 on the same mesh
+        (exact, P1 is a subspace), K_1 is the P1 periodic prolongation, D_f / D_c zero the
+        fine / coarse slave and wall dofs.  The coarse operator is the Galerkin product
+        P^T A_uu P (the P1 viscous operator with the same constraints), with unit diagonal on
+        the coarse dofs P leaves out, so that the coarse AMG sees a regular matrix.
+        """
+        if pc.getMGLevels() != 2:
+            raise ValueError("the velocity multigrid is two-level (P2 -> P1): set fieldsplit_u_pc_mg_levels = 2")
+        import dolfinx.cpp.fem.petsc as cpp_petsc
+
+        cell = self.msh.ufl_cell()
+        v1 = fem.FunctionSpace(self.msh, ufl.VectorElement("Lagrange", cell, 1))
+        c1 = _Constraint(v1, periodic_maps(self.size, self.periodic_axes, self._tol), [])
+        interp = cpp_petsc.interpolation_matrix(v1._cpp_object, self.V._cpp_object)
+        interp.assemble()
+        prolong = interp.matMult(c1.prolongation())
+        fine_free = self.cv.owned_nonslave_ones().reshape(-1, 3)
+        n_fine = self.V.dofmap.index_map.size_local
+        fine_free[self.wall_blocks[self.wall_blocks < n_fine]] = 0.0
+        coarse_free = c1.owned_nonslave_ones().reshape(-1, 3)
+        if self.kind == "couette":
+            ly, tol = self.size[1], self._tol
+            walls = fem.locate_dofs_geometrical(
+                v1, lambda x: np.isclose(x[1], 0.0, atol=tol) | np.isclose(x[1], ly, atol=tol))
+            coarse_free[walls[walls < v1.dofmap.index_map.size_local]] = 0.0
+        coarse_vec, fine_vec = prolong.createVecs()
+        fine_vec.array[:] = fine_free.reshape(-1)
+        coarse_vec.array[:] = coarse_free.reshape(-1)
+        prolong.diagonalScale(fine_vec, coarse_vec)
+        prolong = drop_zeros(prolong)
+        coarse = self._blocks[0].PtAP(prolong)
+        coarse.axpy(1.0, _diagonal(prolong.getSizes()[1], 1.0 - coarse_free.reshape(-1), self.comm),
+                    structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
+        coarse = drop_zeros(coarse)
+        coarse.setBlockSize(3)
+        pc.setMGInterpolation(1, prolong)
+        pc.getMGCoarseSolve().setOperators(coarse)
+        self._mg = (prolong, coarse)
 
     def _mono_vector(self, u_owned: np.ndarray | None, p_owned: np.ndarray | None) -> PETSc.Vec:
         """A monolithic vector [u owned, p owned] (None: zeros)."""
@@ -623,7 +736,7 @@ class FEMBackend:
                 touched = np.unique(np.concatenate(cand)) if cand else np.zeros(0, dtype=np.int64)
                 h_loc = float(self.quad.max_edge[touched].max()) if touched.size else 0.0
                 h = self.comm.allreduce(h_loc, op=MPI.MAX)
-                degree = automatic_degree(h, float(env.sigma_dipole.min()))
+                degree = automatic_degree(h, float(env.sigma_dipole.min()), self.degree)
             self._pairs_cache = (env, self.quad.pairs(positions, env, degree, cand))
             self._pairs_key = key
             self._last_quadrature_degree = degree
@@ -704,6 +817,21 @@ class FEMBackend:
         h = float(self.quad.max_edge.max()) if self.quad.max_edge.size else 0.0
         return self.comm.allreduce(h, op=MPI.MAX)
 
+    def close(self) -> None:
+        """Destroy the PETSc solver and matrices now, on every process together.
+
+        PETSc destruction is collective; left to Python's garbage collector it may happen at
+        different points on different processes and mismatch their messages (seen as
+        MPI_ERR_TRUNCATE when a script builds several backends under mpirun).
+        """
+        objs = [getattr(self, "ksp", None), getattr(self, "A", None), getattr(self, "P", None),
+                getattr(self, "A_mono", None), *getattr(self, "_blocks", ()), *getattr(self, "_mg", ())]
+        for obj in objs:
+            if obj is not None:
+                obj.destroy()
+        self.ksp = self.A = self.P = self.A_mono = None
+        self._blocks, self._mg = (), ()
+
     def report(self) -> dict:
         """Solver description for results.json."""
         out = {
@@ -778,13 +906,18 @@ class FEMBackend:
             return tot / cnt[:, None]
 
     def write_fields(self, path: str | Path) -> None:
-        """Write the last velocity (interpolated to P1) and pressure to an XDMF file for ParaView."""
+        """Write the last velocity and pressure (interpolated to P1) to an XDMF file for ParaView."""
         path = Path(path)
         v1 = fem.FunctionSpace(self.msh, ufl.VectorElement("Lagrange", self.msh.ufl_cell(), 1))
         u1 = fem.Function(v1, name="velocity")
         u1.interpolate(self.uh)
-        p = fem.Function(self.Q, name="pressure")
-        p.x.array[:] = self.ph.x.array[: p.x.array.size]
+        # XDMF wants the mesh's degree: P1 (pressure of P3-P2 interpolated as well)
+        q1 = fem.FunctionSpace(self.msh, ufl.FiniteElement("Lagrange", self.msh.ufl_cell(), 1))
+        p = fem.Function(q1, name="pressure")
+        if self.degree == 2:
+            p.x.array[:] = self.ph.x.array[: p.x.array.size]
+        else:
+            p.interpolate(self.ph)
         with io.XDMFFile(self.comm, str(path), "w") as xdmf:
             xdmf.write_mesh(self.msh)
             xdmf.write_function(u1)

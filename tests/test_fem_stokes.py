@@ -246,3 +246,55 @@ def test_kernel_cached_forms_equal_the_definitions():
     b = forcing.filter_points(d, particle, w, u, env)
     for x, y in ((a.velocity, b.velocity), (a.angular_velocity, b.angular_velocity), (a.strain, b.strain)):
         np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-15)
+
+
+@pytest.fixture(scope="module")
+def periodic_p3():
+    """Taylor-Hood P3-P2 on a periodic 3^3 box (6.2k dofs)."""
+    return FEMBackend("periodic", [L, L, L], 1.3, cells=(3, 3, 3), degree=3, linear="fieldsplit", rtol=1e-11)
+
+
+def test_p3_basis_tabulation_matches_dolfinx(periodic_p3):
+    """P3 edge and face dofs depend on cell orientation; DOLFINx's dofmap carries the
+    permutations, so our reference tabulation must reproduce its interpolant of a cubic."""
+    be = periodic_p3
+    f = fem.Function(be.V)
+
+    def cubic(x):
+        return np.stack([1 + x[0] * x[1] * x[2], x[2] ** 3 - x[0] * x[1], 0.5 * x[1] ** 2 * x[2] + x[1]])
+
+    f.interpolate(cubic)
+    rng = np.random.default_rng(11)
+    pts = 0.1 + (L - 0.2) * rng.random((60, 3))
+    cell, xi = be.quad.locate(pts)
+    assert np.all(cell >= 0)
+    u = be.quad.evaluate_at(cell, xi, f.x.array.reshape(-1, 3))
+    # P3 contains the cubic: a wrong edge/face permutation would give O(1) errors
+    np.testing.assert_allclose(u, cubic(pts.T).T, atol=1e-11)
+
+
+def test_p3_mobility_is_symmetric(periodic_p3):
+    pos = np.array([[1.0, 2.0, 3.0], [4.0, 3.5, 1.2]])
+    m = mobility_matrix(periodic_p3, pos, np.array([1.0, 0.8]))
+    # adjoint spreading/filtering: symmetric to the solver tolerance (rtol 1e-11)
+    np.testing.assert_allclose(m, m.T, atol=1e-8 * np.abs(m).max())
+
+
+def test_p3_is_closer_to_exact_fcm_than_p2():
+    """One more order of accuracy: on the same 6^3 mesh P3-P2 errs far less than P2-P1."""
+    import fourier_fcm as ff
+
+    pos = np.array([[L / 2 + 0.3, L / 2 + 0.1, L / 2 - 0.2], [1.0, 2.0, 5.5]])
+    radii = np.array([1.0, 0.9])
+    force = np.array([[1.0, 0.3, -0.2], [0.0, -1.0, 0.4]])
+    exact = ff.moments([L] * 3, 1.0, pos, radii, force, None).velocity
+    errs = {}
+    for degree, linear in ((2, "lu"), (3, "fieldsplit")):
+        be = FEMBackend("periodic", [L, L, L], 1.0, cells=(6, 6, 6), degree=degree, linear=linear, rtol=1e-10)
+        v = be.solve(pos, radii, force, None).velocity
+        errs[degree] = np.abs(v - exact).max() / np.abs(exact).max()
+        be.close()
+    # measured (6^3, h/sigma' = 4.4 for a = 0.9; quadrature not limiting: degree 16 gives the
+    # same): P2 1.6e-2, P3 2.2e-3; assert a factor 4 and the P3 level within 2x
+    assert errs[3] < errs[2] / 4, errs
+    assert errs[3] < 4.5e-3, errs
