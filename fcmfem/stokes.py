@@ -112,11 +112,11 @@ DEFAULT_OPTIONS = {
         "pc_type": "fieldsplit",
         "pc_fieldsplit_type": "additive",
         "fieldsplit_u_ksp_type": "preonly",
-        # Velocity block: two-level p-multigrid, P2 smoothed by one symmetric SOR sweep, the coarse
-        # level the Galerkin P1 operator on the same mesh (``_p_multigrid``) with one GAMG
-        # V-cycle.  GAMG straight on P2 aggregates the quadratic stencil poorly: on 49k dofs
-        # it needed 92 MINRES iterations against 46 here, at 2x the time per solve
-        # (bench_fem_solver.py, configurations "gamg" and "fieldsplit").
+        # Velocity block: two-level p-multigrid, P2 smoothed by Gauss-Seidel, the coarse level
+        # the Galerkin P1 operator on the same mesh (``_p_multigrid``) with one GAMG V-cycle.
+        # GAMG straight on P2 aggregates the quadratic stencil poorly: 86/93/99 MINRES
+        # iterations on 15k/49k/113k dofs against 58/58/56 here, at 1.6-3.2x the time per
+        # solve (bench_fem_solver.py, configurations "gamg" and "fieldsplit"; docs/fem.md).
         "fieldsplit_u_pc_type": "mg",
         "fieldsplit_u_pc_mg_levels": 2,
         # a forward Gauss-Seidel sweep before the coarse correction and a backward one after
