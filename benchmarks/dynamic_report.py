@@ -1,6 +1,7 @@
 """Summary of a dynamic FCM run against the thesis's tables 2-2 and 2-3 (phi = 10%).
 
-Reads the ``results.json`` of a (finished or running) dynamic run and prints what
+Reads the ``results.json`` of a (finished or running) dynamic run, with its statistics
+recomputed from ``checkpoint.npz`` next to it when there is one, and prints what
 docs/suspensions.md tabulates: the velocity-fluctuation covariance T_ij, the rotation
 covariance w_ij, the first zero and integral of the autocorrelations (eqs 2-39, 2-40), the
 self-diffusivities from the autocorrelation (eq 2-41) and from the mean-square displacement
@@ -26,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from fcmfem.stats import local_log_slope  # noqa: E402
 
 #: Thesis values at phi = 10% (tables 2-2 and 2-3).
-THESIS = {"sqrt_T22": 0.169, "M2": 0.133, "T_c1": 1.16, "T_L": 0.24}
+THESIS = {"sqrt_T22": 0.169, "M2": 0.133, "T_c1": 1.16, "T_c2": 8.8, "T_L": 0.24}
 
 
 def first_zero(t: np.ndarray, r: np.ndarray) -> float | None:
@@ -39,7 +40,7 @@ def first_zero(t: np.ndarray, r: np.ndarray) -> float | None:
 
 
 def msd_summary(t: np.ndarray, msd: np.ndarray) -> dict:
-    """Late-time slope D = d msd / 2 dt over the last fifth of the lags, and the log-log slope there
+    """Late-time slope D = d msd / 2 dt over the last fifth of the (reliable) lags, and the log-log slope there
     (t in 1/gamma, msd in a^2)."""
     late = t >= 0.8 * t[-1]
     d = float(np.polyfit(t[late], msd[late], 1)[0] / 2.0)
@@ -50,14 +51,28 @@ def msd_summary(t: np.ndarray, msd: np.ndarray) -> dict:
             "t_max": float(t[-1])}
 
 
+def recomputed_statistics(checkpoint: Path) -> dict:
+    """The ``statistics`` of a run recomputed by this version of ``fcmfem.stats`` from the
+    accumulated sums in its checkpoint (no g(r) domain needed: the sums are stored)."""
+    from fcmfem.stats import SuspensionStatistics
+
+    with np.load(checkpoint, allow_pickle=False) as z:
+        arrays = {k[4:]: z[k] for k in z.files if k.startswith("sta_")}
+    return SuspensionStatistics.from_arrays(arrays).results()
+
+
 def report(path: Path, gamma: float = 1.0) -> dict:
     r = json.loads(path.read_text())
     s = r["statistics"]
+    checkpoint = path.with_name("checkpoint.npz")
+    if checkpoint.is_file():
+        s = recomputed_statistics(checkpoint)
     a = float(np.mean(r["radii"]))
     T = np.array(s["T"]) / (gamma * a) ** 2
     out = {"time": r.get("time"), "samples": s.get("samples"), "T_diag": np.diag(T).tolist(),
            "sqrt_T22": float(np.sqrt(T[1, 1])), "w_diag": np.diag(np.array(s["w"]) / gamma**2).tolist(),
-           "effective_viscosity": s.get("effective_viscosity")}
+           "effective_viscosity": s.get("effective_viscosity"),
+           "msd_reliable_lag": None if s.get("msd_reliable_lag") is None else s["msd_reliable_lag"] * gamma}
     dscale = 1.0 / (gamma * a * a)
     for key, src in (("D22_msd_detected", "D22"), ("D33_msd_detected", "D33"),
                      ("D22_autocorrelation", "D22_autocorrelation"), ("D33_autocorrelation", "D33_autocorrelation")):
@@ -66,10 +81,21 @@ def report(path: Path, gamma: float = 1.0) -> dict:
     ac = s["autocorrelation"]
     t_ac = np.array(ac["t"]) * gamma
     out["T_c1"] = {c: first_zero(t_ac, np.array(ac[c])) for c in ("R22", "R33")}
+    # The integral over the whole lag window picks up the weak negative tail and the noise of
+    # R beyond decorrelation; the thesis's T_L is read where its R has decayed (T_c2 = 8.8):
+    # give the running integral there too, and the D = T T_L it implies.
+    cut = t_ac <= THESIS["T_c2"] * (1 + 1e-12)
+    dt_ac = t_ac[1] - t_ac[0]
+    for k in (2, 3):
+        r_c = np.array(ac[f"R{k}{k}"])[cut]
+        tl = float(dt_ac * (r_c.sum() - 0.5 * (r_c[0] + r_c[-1])))
+        out[f"T_L{k}_to_T_c2"] = tl
+        out[f"D{k}{k}_autocorrelation_to_T_c2"] = float(T[k - 1, k - 1] * tl)
     m = s["msd"]
     t = np.array(m["t"]) * gamma
+    reliable = t <= out["msd_reliable_lag"] * (1 + 1e-12)
     for c in ("y", "z"):
-        out[f"msd_{c}"] = msd_summary(t, np.array(m[c]) / a**2)
+        out[f"msd_{c}"] = msd_summary(t[reliable], np.array(m[c])[reliable] / a**2)
     # M_2 (eq 2-43) at gamma t = 1: sqrt(<dx_2^2>) / (a t gamma)
     k = int(np.argmin(np.abs(t - 1.0)))
     out["M2_at_gamma_t_1"] = float(np.sqrt(m["y"][k]) / (a * t[k]))

@@ -764,6 +764,18 @@ class SuspensionStatistics:
         lags = np.arange(self.max_lag)[valid] * dt * self.msd_stride
         return lags, st["msd_sum"][sel].sum(axis=0)[valid] / cnt[valid, None]
 
+    def msd_reliable(self, species: int | None = None) -> np.ndarray | None:
+        """(K,) mask of the lags of :meth:`msd` averaged over at least half as many time origins
+        as lag 0, i.e. lags up to half the sampled duration: beyond, a handful of origins leave
+        the MSD too noisy to decide whether it grows linearly."""
+        st = self.state
+        sel = slice(None) if species is None else slice(species, species + 1)
+        cnt = st["msd_count"][sel].sum(axis=0)
+        valid = cnt > 0
+        if not np.any(valid):
+            return None
+        return cnt[valid] >= 0.5 * cnt[valid][0]
+
     def pair_distribution(self) -> PairDistribution | None:
         st = self.state
         if st["r_edges"].size == 0:
@@ -790,8 +802,10 @@ class SuspensionStatistics:
         m = self.msd(species)
         if m is not None:
             lag, msd = m
-            out["D22"] = diffusivity(lag, msd[:, 1])
-            out["D33"] = diffusivity(lag, msd[:, 2])
+            keep = self.msd_reliable(species)
+            out["D22"] = diffusivity(lag[keep], msd[keep, 1])
+            out["D33"] = diffusivity(lag[keep], msd[keep, 2])
+            out["msd_reliable_lag"] = float(lag[keep][-1])
             out["msd"] = {"t": lag.tolist(), "y": msd[:, 1].tolist(), "z": msd[:, 2].tolist()}
         r = self.autocorrelation(species)
         dt = self.sample_interval()

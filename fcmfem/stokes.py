@@ -536,7 +536,7 @@ class FEMBackend:
             pc.setFieldSplitIS(("u", isets[0]), ("p", isets[1]))
             self._set_nullspace()
         ksp.setFromOptions()
-        if self.linear == "fieldsplit":
+        if self.linear == "fieldsplit" and ksp.getPC().getType() == "fieldsplit":
             ksp.getPC().setUp()  # creates the split KSPs (their PCs are set up at ksp.setUp)
             pc_u = ksp.getPC().getFieldSplitSubKSP()[0].getPC()
             if pc_u.getType() == "mg":
@@ -545,7 +545,7 @@ class FEMBackend:
         self.convert_seconds = time.perf_counter() - t0
         t1 = time.perf_counter()
         ksp.setUp()
-        if self.linear == "fieldsplit":
+        if self.linear == "fieldsplit" and ksp.getPC().getType() == "fieldsplit":
             for sub in ksp.getPC().getFieldSplitSubKSP():
                 sub.setUp()
         self.factor_seconds = time.perf_counter() - t1
