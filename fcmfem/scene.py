@@ -545,6 +545,11 @@ def _check_solver(sol: dict, dom: dict, problems: list[str]) -> None:
         problems.append('solver.backend = "spectral" solves periodic boxes only; use backend = "fem" for couette walls')
     if sol.get("degree", 2) not in (2, 3):
         problems.append(f"solver.degree = {sol.get('degree')}: use 2 (Taylor-Hood P2-P1) or 3 (P3-P2)")
+    popts = sol.get("petsc_options") or {}
+    if str(popts.get("fieldsplit_u_pc_type", "mg")) == "mg" and str(popts.get("fieldsplit_u_pc_mg_levels", 2)) != "2":
+        problems.append(f"solver.petsc_options.fieldsplit_u_pc_mg_levels = {popts['fieldsplit_u_pc_mg_levels']!r}: "
+                        "the velocity multigrid is two-level (P2 -> P1); leave it at 2 or choose another "
+                        "fieldsplit_u_pc_type")
     mesh = sol.get("mesh")
     if mesh is not None and not Path(mesh).is_file():
         problems.append(f"solver.mesh = {mesh!r}: file not found")

@@ -68,6 +68,8 @@ BAD = {
     "memory": (scene_text(cells="[400, 400, 400]"), [], "GB"),
     "lubrication range": (scene_text(extra="[model]\nlubrication = { range = 1.5 }\n"), [], "must exceed contact"),
     "dps without tau": (scene_text(extra="[model]\nkind = 'dps'\n"), [], "relaxation_time"),
+    "velocity degree": (scene_text(), ["solver.degree=4"], "solver.degree = 4"),
+    "multigrid levels": (scene_text(), ["solver.petsc_options.fieldsplit_u_pc_mg_levels=3"], "two-level"),
 }
 
 
