@@ -11,6 +11,7 @@ of a (the mean radius in the file) and 1/gamma (``--shear-rate``, default 1 as i
 scene), as the thesis.
 
     /usr/bin/python3 benchmarks/dynamic_report.py out/dynamic-study/results.json [--shear-rate 1]
+        [--figure docs/img/dynamic-study.png]
 """
 
 from __future__ import annotations
@@ -103,12 +104,47 @@ def report(path: Path, gamma: float = 1.0) -> dict:
     return out
 
 
+def figure(path: Path, out: Path, gamma: float = 1.0) -> None:
+    """R22, R33 (fig 2-14) and MSD / 2t (fig 2-15b) of a run, in units of a and 1/gamma."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    r = json.loads(path.read_text())
+    checkpoint = path.with_name("checkpoint.npz")
+    s = recomputed_statistics(checkpoint) if checkpoint.is_file() else r["statistics"]
+    a = float(np.mean(r["radii"]))
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.4))
+    ac = s["autocorrelation"]
+    t = np.array(ac["t"]) * gamma
+    for c in ("R22", "R33"):
+        ax1.plot(t, ac[c], label=c)
+    ax1.axhline(0.0, color="k", lw=0.5)
+    ax1.axvline(THESIS["T_c2"], color="grey", ls=":", lw=0.8)
+    ax1.set(xlabel=r"$\gamma t$", ylabel="R", xlim=(0, min(20.0, float(t[-1]))), title="velocity autocorrelation (eq 2-39)")
+    ax1.legend()
+    m = s["msd"]
+    tm = np.array(m["t"]) * gamma
+    ok = (tm > 0) & (tm <= s["msd_reliable_lag"] * gamma * (1 + 1e-12))
+    for c in ("y", "z"):
+        ax2.plot(tm[ok], np.array(m[c])[ok] / (2 * a * a * tm[ok]), label=f"<d{c}^2>/2t")
+    ax2.axhline(THESIS["sqrt_T22"] ** 2 * THESIS["T_L"], color="grey", ls=":", lw=0.8, label="thesis T22 T_L")
+    ax2.set(xlabel=r"$\gamma t$", ylabel=r"$D / \gamma a^2$", title="MSD / 2t (fig 2-15b)")
+    ax2.legend()
+    fig.tight_layout()
+    fig.savefig(out, dpi=90)
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("results", type=Path)
     p.add_argument("--shear-rate", type=float, default=1.0)
+    p.add_argument("--figure", type=Path, default=None, help="also draw R and MSD/2t into this PNG")
     a = p.parse_args(argv)
     out = report(a.results, a.shear_rate)
+    if a.figure is not None:
+        figure(a.results, a.figure, a.shear_rate)
     print(json.dumps(out, indent=1))
     print(f"# thesis (phi = 10%): {THESIS}")
 
