@@ -26,8 +26,9 @@ Configurations:
   lu          MUMPS LDL^T of the whole Stokes matrix, factorised once, re-used per solve
 
 Run (one process, or two as in the 2-core target):
-    /usr/bin/python3 benchmarks/bench_fem_solver.py [--quick] [--cells 8 12 16] [--lu-max 12]
-    mpirun --allow-run-as-root -n 2 /usr/bin/python3 benchmarks/bench_fem_solver.py --quick
+    /usr/bin/python3 benchmarks/bench_fem_solver.py [--quick] [--cells 8 12 16] [--lu-max 16]
+    mpirun --allow-run-as-root -n 2 /usr/bin/python3 benchmarks/bench_fem_solver.py --cells 8 12 16
+(the full run takes ~15 minutes on 2 cores, most of it the baseline; --configs picks some)
 """
 
 from __future__ import annotations
@@ -127,8 +128,8 @@ def main(argv=None) -> None:
     a = p.parse_args(argv)
     comm = MPI.COMM_WORLD
     logging.basicConfig(level=logging.WARNING)
-    cells = a.cells or ([6, 8] if a.quick else [8, 12, 16, 20])
-    lu_max = a.lu_max if a.lu_max is not None else (6 if a.quick else 10)
+    cells = a.cells or ([6, 8] if a.quick else [8, 12, 16])
+    lu_max = a.lu_max if a.lu_max is not None else (6 if a.quick else 16)
     rows = []
     say = print if comm.rank == 0 else (lambda *x, **k: None)
     say(f"# FE Stokes solver benchmark, {comm.size} process(es), periodic box 2 pi, a = 1, rtol {a.rtol:g}")
