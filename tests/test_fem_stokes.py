@@ -37,23 +37,30 @@ def couette_iterative():
     return FEMBackend("couette", [6.0, 4.0, 6.0], 0.7, cells=(5, 4, 5), linear="fieldsplit", rtol=1e-11)
 
 
-def test_basis_tabulation_matches_dolfinx(periodic_iterative):
-    """Our reference tabulation on each cell reproduces DOLFINx's P2 interpolant exactly."""
-    be = periodic_iterative
+def _quadratic(x):
+    return np.stack([1 + x[0] * x[1], x[2] ** 2 - x[0], 0.5 * x[1] * x[2] + x[1]])
+
+
+def _cubic(x):
+    return np.stack([1 + x[0] * x[1] * x[2], x[2] ** 3 - x[0] * x[1], 0.5 * x[1] ** 2 * x[2] + x[1]])
+
+
+@pytest.mark.parametrize("backend, poly", [("periodic_iterative", _quadratic), ("periodic_p3", _cubic)])
+def test_basis_tabulation_matches_dolfinx(backend, poly, request):
+    """Our reference tabulation on each cell reproduces DOLFINx's interpolant of a polynomial of
+    the velocity degree exactly.  For P3 the edge and face dofs depend on the cell's orientation:
+    DOLFINx's dofmap carries the permutations, and a wrong one would give O(1) errors."""
+    be = request.getfixturevalue(backend)
     f = fem.Function(be.V)
-
-    def quadratic(x):
-        return np.stack([1 + x[0] * x[1], x[2] ** 2 - x[0], 0.5 * x[1] * x[2] + x[1]])
-
-    f.interpolate(quadratic)
+    f.interpolate(poly)
     rng = np.random.default_rng(1)
     # stay off the periodic faces: the interpolant of a non-periodic field is not periodic
-    pts = 0.1 + (L - 0.2) * rng.random((40, 3))
+    pts = 0.1 + (L - 0.2) * rng.random((60, 3))
     cell, xi = be.quad.locate(pts)
     assert np.all(cell >= 0)
     u = be.quad.evaluate_at(cell, xi, f.x.array.reshape(-1, 3))
-    # P2 contains the quadratic: only rounding separates the two
-    np.testing.assert_allclose(u, quadratic(pts.T).T, atol=1e-12)
+    # the space contains the polynomial: only rounding separates the two
+    np.testing.assert_allclose(u, poly(pts.T).T, atol=1e-11)
 
 
 def test_spreading_and_filtering_are_adjoint(periodic_iterative):
@@ -252,25 +259,6 @@ def test_kernel_cached_forms_equal_the_definitions():
 def periodic_p3():
     """Taylor-Hood P3-P2 on a periodic 3^3 box (6.2k dofs)."""
     return FEMBackend("periodic", [L, L, L], 1.3, cells=(3, 3, 3), degree=3, linear="fieldsplit", rtol=1e-11)
-
-
-def test_p3_basis_tabulation_matches_dolfinx(periodic_p3):
-    """P3 edge and face dofs depend on cell orientation; DOLFINx's dofmap carries the
-    permutations, so our reference tabulation must reproduce its interpolant of a cubic."""
-    be = periodic_p3
-    f = fem.Function(be.V)
-
-    def cubic(x):
-        return np.stack([1 + x[0] * x[1] * x[2], x[2] ** 3 - x[0] * x[1], 0.5 * x[1] ** 2 * x[2] + x[1]])
-
-    f.interpolate(cubic)
-    rng = np.random.default_rng(11)
-    pts = 0.1 + (L - 0.2) * rng.random((60, 3))
-    cell, xi = be.quad.locate(pts)
-    assert np.all(cell >= 0)
-    u = be.quad.evaluate_at(cell, xi, f.x.array.reshape(-1, 3))
-    # P3 contains the cubic: a wrong edge/face permutation would give O(1) errors
-    np.testing.assert_allclose(u, cubic(pts.T).T, atol=1e-11)
 
 
 def test_p3_mobility_is_symmetric(periodic_p3):
