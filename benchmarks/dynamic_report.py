@@ -62,13 +62,17 @@ def recomputed_statistics(checkpoint: Path) -> dict:
     return SuspensionStatistics.from_arrays(arrays).results()
 
 
-def report(path: Path, gamma: float = 1.0) -> dict:
+def load(path: Path) -> tuple[dict, dict, float]:
+    """results.json, its statistics (recomputed from checkpoint.npz beside it if there is one)
+    and the mean radius."""
     r = json.loads(path.read_text())
-    s = r["statistics"]
     checkpoint = path.with_name("checkpoint.npz")
-    if checkpoint.is_file():
-        s = recomputed_statistics(checkpoint)
-    a = float(np.mean(r["radii"]))
+    s = recomputed_statistics(checkpoint) if checkpoint.is_file() else r["statistics"]
+    return r, s, float(np.mean(r["radii"]))
+
+
+def report(path: Path, gamma: float = 1.0) -> dict:
+    r, s, a = load(path)
     T = np.array(s["T"]) / (gamma * a) ** 2
     out = {"time": r.get("time"), "samples": s.get("samples"), "T_diag": np.diag(T).tolist(),
            "sqrt_T22": float(np.sqrt(T[1, 1])), "w_diag": np.diag(np.array(s["w"]) / gamma**2).tolist(),
@@ -111,10 +115,7 @@ def figure(path: Path, out: Path, gamma: float = 1.0) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    r = json.loads(path.read_text())
-    checkpoint = path.with_name("checkpoint.npz")
-    s = recomputed_statistics(checkpoint) if checkpoint.is_file() else r["statistics"]
-    a = float(np.mean(r["radii"]))
+    _, s, a = load(path)
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.4))
     ac = s["autocorrelation"]
     t = np.array(ac["t"]) * gamma

@@ -752,29 +752,29 @@ class SuspensionStatistics:
             return None
         return c / c[0]
 
+    def _msd_counts(self, species: int | None) -> np.ndarray:
+        """(max_lag,) number of (origin, particle) terms summed into each MSD lag."""
+        sel = slice(None) if species is None else slice(species, species + 1)
+        return self.state["msd_count"][sel].sum(axis=0)
+
     def msd(self, species: int | None = None) -> tuple[np.ndarray, np.ndarray] | None:
         """Lag times (K,) and mean-square displacements (K,3) (eq 2-42)."""
-        st = self.state
         dt = self.sample_interval()
         if dt is None:
             return None
         sel = slice(None) if species is None else slice(species, species + 1)
-        cnt = st["msd_count"][sel].sum(axis=0)
+        cnt = self._msd_counts(species)
         valid = cnt > 0
         lags = np.arange(self.max_lag)[valid] * dt * self.msd_stride
-        return lags, st["msd_sum"][sel].sum(axis=0)[valid] / cnt[valid, None]
+        return lags, self.state["msd_sum"][sel].sum(axis=0)[valid] / cnt[valid, None]
 
     def msd_reliable(self, species: int | None = None) -> np.ndarray | None:
         """(K,) mask of the lags of :meth:`msd` averaged over at least half as many time origins
         as lag 0, i.e. lags up to half the sampled duration: beyond, a handful of origins leave
         the MSD too noisy to decide whether it grows linearly."""
-        st = self.state
-        sel = slice(None) if species is None else slice(species, species + 1)
-        cnt = st["msd_count"][sel].sum(axis=0)
-        valid = cnt > 0
-        if not np.any(valid):
-            return None
-        return cnt[valid] >= 0.5 * cnt[valid][0]
+        cnt = self._msd_counts(species)
+        cnt = cnt[cnt > 0]
+        return cnt >= 0.5 * cnt[0] if cnt.size else None
 
     def pair_distribution(self) -> PairDistribution | None:
         st = self.state

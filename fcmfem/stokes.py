@@ -171,11 +171,12 @@ def drop_zeros(mat: PETSc.Mat, rtol: float = 1e-12) -> PETSc.Mat:
 
 
 def _diagonal(sizes, diag: np.ndarray, comm) -> PETSc.Mat:
-    """Square AIJ matrix with the owned diagonal ``diag`` and the layout ``sizes`` (local, global)."""
-    mat = PETSc.Mat().createAIJ(size=(sizes, sizes), nnz=1, comm=comm)
-    r0, r1 = mat.getOwnershipRange()
-    for k, value in zip(range(r0, r1), diag):
-        mat.setValue(k, k, value)
+    """Square AIJ matrix with the owned diagonal ``diag`` and the row layout ``sizes`` (local, global)."""
+    n = int(sizes[0])
+    r0 = comm.exscan(n) or 0  # rows are owned in rank order, as PETSc lays them out
+    indptr = np.arange(n + 1, dtype=PETSc.IntType)
+    cols = np.arange(r0, r0 + n, dtype=PETSc.IntType)
+    mat = PETSc.Mat().createAIJ(size=(sizes, sizes), csr=(indptr, cols, np.asarray(diag, dtype=float)), comm=comm)
     mat.assemble()
     return mat
 
@@ -299,12 +300,7 @@ class _Constraint:
         diag[self.owned_slaves] = 1.0
         if extra is not None:
             diag[np.asarray(extra, dtype=np.int64)] = 1.0
-        indptr = np.arange(self.n_owned + 1, dtype=PETSc.IntType)
-        cols = self._global(np.arange(self.n_owned)).astype(PETSc.IntType)
-        d = PETSc.Mat().createAIJ(size=((self.n_owned, n_global), (self.n_owned, n_global)),
-                                  csr=(indptr, cols, diag), comm=self.space.mesh.comm)
-        d.assemble()
-        return d
+        return _diagonal((self.n_owned, n_global), diag, self.space.mesh.comm)
 
     def owned_nonslave_ones(self) -> np.ndarray:
         """(n_owned,) 1 on owned dofs that are not slaves, 0 on slaves."""
@@ -403,9 +399,7 @@ class FEMBackend:
         self.bcs_v: list = []
         self.wall_blocks = np.zeros(0, dtype=np.int32)
         if self.kind == "couette":
-            ly, tol = self.size[1], self._tol
-            self.wall_blocks = fem.locate_dofs_geometrical(
-                self.V, lambda x: np.isclose(x[1], 0.0, atol=tol) | np.isclose(x[1], ly, atol=tol))
+            self.wall_blocks = self._wall_blocks(self.V)
             self.bcs_v.append(fem.dirichletbc(np.zeros(3, dtype=PETSc.ScalarType), self.wall_blocks, self.V))
         # LU fixes the gauge by pinning dofs at the centre of the box (never on a periodic face)
         self.pin_v = np.zeros(0, dtype=np.int32)
@@ -417,6 +411,12 @@ class FEMBackend:
             if self.kind == "periodic":
                 self.pin_v = self._nearest_owned_dof(self.V, 0.5 * self.size)
                 self.bcs_pin_v.append(fem.dirichletbc(np.zeros(3, dtype=PETSc.ScalarType), self.pin_v, self.V))
+
+    def _wall_blocks(self, space: fem.FunctionSpace) -> np.ndarray:
+        """Local block indices of the dofs of ``space`` on the Couette walls y = 0 and y = Ly."""
+        ly, tol = self.size[1], self._tol
+        return fem.locate_dofs_geometrical(
+            space, lambda x: np.isclose(x[1], 0.0, atol=tol) | np.isclose(x[1], ly, atol=tol))
 
     def _nearest_owned_dof(self, space: fem.FunctionSpace, target: np.ndarray) -> np.ndarray:
         """Local block index of the dof node nearest to target, on every process that holds it.
@@ -575,9 +575,7 @@ class FEMBackend:
         fine_free[self.wall_blocks[self.wall_blocks < n_fine]] = 0.0
         coarse_free = c1.owned_nonslave_ones().reshape(-1, 3)
         if self.kind == "couette":
-            ly, tol = self.size[1], self._tol
-            walls = fem.locate_dofs_geometrical(
-                v1, lambda x: np.isclose(x[1], 0.0, atol=tol) | np.isclose(x[1], ly, atol=tol))
+            walls = self._wall_blocks(v1)
             coarse_free[walls[walls < v1.dofmap.index_map.size_local]] = 0.0
         coarse_vec, fine_vec = prolong.createVecs()
         fine_vec.array[:] = fine_free.reshape(-1)
@@ -911,13 +909,10 @@ class FEMBackend:
         v1 = fem.FunctionSpace(self.msh, ufl.VectorElement("Lagrange", self.msh.ufl_cell(), 1))
         u1 = fem.Function(v1, name="velocity")
         u1.interpolate(self.uh)
-        # XDMF wants the mesh's degree: P1 (pressure of P3-P2 interpolated as well)
+        # XDMF wants the mesh's degree, P1 (for P2-P1 the pressure's interpolation is a copy)
         q1 = fem.FunctionSpace(self.msh, ufl.FiniteElement("Lagrange", self.msh.ufl_cell(), 1))
         p = fem.Function(q1, name="pressure")
-        if self.degree == 2:
-            p.x.array[:] = self.ph.x.array[: p.x.array.size]
-        else:
-            p.interpolate(self.ph)
+        p.interpolate(self.ph)
         with io.XDMFFile(self.comm, str(path), "w") as xdmf:
             xdmf.write_mesh(self.msh)
             xdmf.write_function(u1)
