@@ -27,7 +27,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from fcmfem import dps, theory  # noqa: E402
-from fcmfem.particles import Particles, PeriodicBox, random_positions  # noqa: E402
+from fcmfem.particles import Particles, PeriodicBox  # noqa: E402
+from fcmfem.placement import random_positions  # noqa: E402
 
 LAMMPS_S_PER_STRAIN = 5.1
 

@@ -1,6 +1,6 @@
 """Cost of the FE Stokes solves as the mesh is refined, for several linear-solver set-ups.
 
-Scene: one sphere (a = 1) in a triply periodic box of side 2 pi, the DESIGN.md prototype.
+Scene: one sphere (a = 1) in a triply periodic box of side 2 pi, the first FE prototype (docs/fem.md).
 For each n^3 mesh and configuration the table gives the set-up time (assembly, multigrid
 hierarchy or factorisation), the time of a repeated solve (solve_s, us/dof: median over
 solves of one configuration with a new force each, as the Stokes solves of a rigidity
@@ -17,7 +17,7 @@ Measured: see docs/fem.md ("Solver cost"), which quotes this script's output.
 Configurations:
   baseline    the straightforward set-up: MINRES, GAMG defaults on the velocity block as
               assembled (dense 3x3 node blocks, 73% explicit zeros), Jacobi on the pressure mass
-              matrix (40-120 us/dof per solve in DESIGN.md)
+              matrix (40-120 us/dof per solve in the first prototype)
   gamg        MINRES, explicit zeros dropped, one GAMG V-cycle on P2 with one SOR sweep per level
   hypre       MINRES, explicit zeros dropped, one BoomerAMG V-cycle (HMIS, ext+i, P_max 4,
               threshold 0.5, one level of aggressive coarsening)
@@ -49,8 +49,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 import fourier_fcm  # noqa: E402
 
-from fcmfem import stokes  # noqa: E402
-from fcmfem.stokes import FEMBackend  # noqa: E402
+from fcmfem.fem import FEMBackend  # noqa: E402
 
 L = 2 * np.pi
 GAMG_P2 = {"fieldsplit_u_pc_type": "gamg", "fieldsplit_u_mg_levels_ksp_type": "richardson",
@@ -76,10 +75,9 @@ CONFIGS = {
 def measure(n: int, name: str, repeats: int, rtol: float, comm) -> dict:
     """Set-up and per-solve cost of configuration ``name`` on an n^3 periodic mesh."""
     linear, options, drop = CONFIGS[name]
-    stokes.DROP_ZEROS = drop
     t0 = time.perf_counter()
     be = FEMBackend("periodic", [L, L, L], 1.0, cells=(n, n, n), linear=linear, rtol=rtol,
-                    petsc_options=options, comm=comm)
+                    petsc_options=options, drop_zeros=drop, comm=comm)
     setup = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
     radii = np.array([1.0])
     centre = np.array([[L / 2 + 0.3, L / 2 + 0.1, L / 2 - 0.2]])

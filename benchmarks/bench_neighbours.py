@@ -21,7 +21,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from fcmfem.particles import PeriodicBox, brute_force_pairs, neighbour_pairs, random_positions  # noqa: E402
+from fcmfem.particles import PeriodicBox, brute_force_pairs, neighbour_pairs  # noqa: E402
+from fcmfem.placement import random_positions  # noqa: E402
 
 PHI = 0.3
 CUTOFF = 2.2

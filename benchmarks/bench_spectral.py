@@ -34,7 +34,7 @@ import scipy.fft
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from fcmfem import forcing  # noqa: E402
+from fcmfem import defaults, forcing  # noqa: E402
 from fcmfem.spectral import SpectralBackend  # noqa: E402
 
 SIGMA_OVER_DX = 1.5
@@ -109,18 +109,18 @@ def accuracy_table(n_grid: int, count: int, workers: int, moments: dict[float, o
 
 def linearity_table(n_grid: int, counts: list[int], workers: int, repeats: int) -> None:
     """Spreading and filtering time against N on a fixed grid."""
-    print(f"\n3. spreading / filtering against N ({n_grid}^3 grid, truncation {forcing.DEFAULT_TRUNCATION:.0f} sigma)")
+    print(f"\n3. spreading / filtering against N ({n_grid}^3 grid, truncation {defaults.TRUNCATION:.0f} sigma)")
     print(f"{'N':>6} {'spread_s':>9} {'filter_s':>9} {'spread_us/N':>12} {'filter_us/N':>12}")
     numba.set_num_threads(min(workers, numba.config.NUMBA_NUM_THREADS))
     for count in counts:
         side, radius, pos, force, dipole = scene(n_grid, count, seed=count)
         be = SpectralBackend([side] * 3, 1.0, (n_grid,) * 3, workers=workers)
-        pos = be._wrap(pos)
+        pos = be.wrap_positions(pos)
         pos = np.ascontiguousarray(pos[be.spatial_order(pos)])  # as solve() orders them
         env = forcing.Envelopes.from_radii(np.full(count, radius))
         gs = -dipole / env.sigma_dipole[:, None, None] ** 2
         t_s = best_time(lambda: be.spread_to_grid(pos, env, force, gs), repeats)
-        u = be._force_grid.copy()
+        u = be.force_density.copy()
         t_f = best_time(lambda: be.filter_grid(u, pos, env), repeats)
         print(f"{count:>6} {t_s:>9.3f} {t_f:>9.3f} {1e6 * t_s / count:>12.1f} {1e6 * t_f / count:>12.1f}")
 

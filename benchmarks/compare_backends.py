@@ -45,11 +45,11 @@ RTOL = 1e-9
 
 
 def import_fem():
-    """fcmfem.stokes.FEMBackend, or exit with a message saying why it is not available."""
+    """fcmfem.fem.FEMBackend, or exit with a message saying why it is not available."""
     try:
-        from fcmfem.stokes import FEMBackend
+        from fcmfem.fem import FEMBackend
     except ImportError as exc:  # DOLFINx missing, or the module not written yet
-        sys.exit(f"compare_backends: cannot import fcmfem.stokes.FEMBackend ({exc}); the FE backend is "
+        sys.exit(f"compare_backends: cannot import fcmfem.fem.FEMBackend ({exc}); the FE backend is "
                  "needed for this comparison (Debian python3-dolfinx-real, run with /usr/bin/python3)")
     return FEMBackend
 

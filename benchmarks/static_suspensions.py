@@ -25,7 +25,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from fcmfem import theory  # noqa: E402
-from fcmfem.dynamics import run_fcm_static_samples  # noqa: E402
+from fcmfem.fcm_run import run_fcm_static_samples  # noqa: E402
 from fcmfem.output import write_json_atomic  # noqa: E402
 from fcmfem.scene import parse_scene  # noqa: E402
 

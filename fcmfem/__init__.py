@@ -20,13 +20,14 @@ __version__ = "0.1.0"
 
 _EXPORTS = {
     "Scene": "scene", "SceneError": "scene", "load_scene": "scene",
-    "PeriodicBox": "particles", "CouetteSlab": "particles", "Particles": "particles",
-    "random_positions": "particles", "neighbour_pairs": "particles",
+    "PeriodicBox": "domains", "CouetteSlab": "domains", "make_domain": "domains",
+    "Particles": "particles", "neighbour_pairs": "particles", "random_positions": "placement",
     "Envelopes": "forcing", "Moments": "forcing",
     "ShearFlow": "mobility", "solve_mobility": "mobility", "MobilityResult": "mobility",
     "mobility_matrix": "mobility",
-    "SpectralBackend": "spectral", "FEMBackend": "stokes",
-    "run_scene": "run",
+    "SpectralBackend": "spectral", "FEMBackend": "fem", "make_backend": "backends",
+    "FCMModel": "dynamics", "integrate": "dynamics", "read_trajectory": "trajectory",
+    "run_scene": "run", "run_table": "run",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -1,28 +1,31 @@
-"""The ``fcmfem`` command line (CONTRACT.md): run, check, demo.
+"""The ``fcmfem`` command line (docs/contract.md): run, check, demo.
 
 Exit codes: 0 success, 1 the run failed (the message says why), 2 invalid input (one line
-per problem, printed before any work starts).
+per problem, printed before any work starts).  Logging: warnings by default, ``-v`` adds the
+INFO detail (phases, timings), ``-vv`` debug output and tracebacks of failed runs, ``-q`` only
+errors.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib.util
+import importlib
 import logging
 import sys
 from pathlib import Path
 
+from . import __version__
 from .scene import SceneError, load_scene
 
 log = logging.getLogger("fcmfem")
 
-DEMO_DIR = Path(__file__).resolve().parent.parent / "demos"
+DEMO_DIR = Path(__file__).resolve().parent / "demos"
 
 
 def demos() -> dict[str, Path]:
-    """Bundled demos: NAME -> script.
+    """Bundled demos: NAME -> script, read without importing them (``--list`` stays instant).
 
-    A demo is a literate script in ``demos/`` defining ``NAME`` and
+    A demo is a literate script in the package ``fcmfem.demos`` defining ``NAME`` and
     ``run(out: Path, smoke: bool = False, overrides: list[str] = ()) -> dict``.
     """
     found = {}
@@ -39,15 +42,15 @@ def demos() -> dict[str, Path]:
 
 
 def load_demo(path: Path):
-    spec = importlib.util.spec_from_file_location(f"fcmfem_demo_{path.stem}", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    """Import a bundled demo's module (``fcmfem.demos.<stem>``)."""
+    return importlib.import_module(f"{__package__}.demos.{path.stem}")
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fcmfem", description="FCM suspensions on finite elements and FFTs; inertial DPS.")
-    p.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
+    p.add_argument("--version", action="version", version=f"fcmfem {__version__}")
+    p.add_argument("-v", "--verbose", action="count", default=0, help="-v: INFO detail; -vv: debug")
+    p.add_argument("-q", "--quiet", action="store_true", help="errors only")
     sub = p.add_subparsers(dest="command", required=True)
 
     run = sub.add_parser("run", help="run a scene and write DIR/results.json")
@@ -111,7 +114,8 @@ def cmd_run(args) -> int:
         return 1
     for w in results.get("warnings", []):
         log.warning(w)
-    log.info("wrote %s", out / "results.json")
+    if not args.quiet:
+        print(f"wrote {out / 'results.json'}")
     return 0
 
 
@@ -134,15 +138,23 @@ def cmd_demo(args) -> int:
         log.debug("demo failed", exc_info=True)
         print(f"demo {args.name} failed: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
-    log.info("demo %s wrote %s", args.name, out)
+    if not args.quiet:
+        print(f"demo {args.name} wrote {out}")
     return 0
+
+
+def log_level(verbose: int, quiet: bool) -> int:
+    """The logging level of ``-q`` / (none) / ``-v`` / ``-vv``."""
+    if quiet:
+        return logging.ERROR
+    return [logging.WARNING, logging.INFO, logging.DEBUG][min(verbose, 2)]
 
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    level = [logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose + 1, 2)]
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
-    if args.verbose < 1:
+    logging.basicConfig(level=log_level(args.verbose, args.quiet), format="%(levelname)s %(name)s: %(message)s")
+    if args.verbose < 2:
+        # numba's compiler is chatty at INFO
         logging.getLogger("numba").setLevel(logging.WARNING)
     return {"run": cmd_run, "check": cmd_check, "demo": cmd_demo}[args.command](args)
 

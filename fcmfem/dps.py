@@ -68,12 +68,13 @@ from typing import Callable
 import numpy as np
 
 from . import theory
-from .dps_kernels import _adjacency, _step_kernel
-from .particles import CouetteSlab, Particles, PeriodicBox, neighbour_pairs, overlaps
+from .domains import Domain, PeriodicBox, reduce_offset
+from .dps_kernels import adjacency, step_kernel
+from .particles import Particles, neighbour_pairs, overlaps
+from .stats import covariance, granular_temperature, velocity_fluctuations
 
 logger = logging.getLogger(__name__)
 
-Domain = PeriodicBox | CouetteSlab
 
 #: Velocity PDF bins, in units of the component's standard deviation.
 PDF_EDGES = np.linspace(-6.0, 6.0, 61)
@@ -257,7 +258,7 @@ class DPSResult:
     """Outcome of ``simulate``.
 
     state:      the final DPSState (pass it back to ``simulate`` to continue)
-    statistics: the CONTRACT.md statistics (numpy arrays, floats, None)
+    statistics: the docs/contract.md statistics (numpy arrays, floats, None)
     timing:     wall_s, steps, particle_steps_per_s, rebuilds, redone_steps
     warnings:   what the run noticed about its own validity
     collision_log: dict t (K,), i (K,), j (K,) when config.record_collisions, else None
@@ -310,17 +311,6 @@ def choose_time_step(domain: Domain, radii: np.ndarray, config: DPSConfig, tempe
 # ----------------------------------------------------------------------------------------
 # Statistics
 # ----------------------------------------------------------------------------------------
-def fluctuations(domain: Domain, positions: np.ndarray, velocities: np.ndarray) -> np.ndarray:
-    """Velocity fluctuations v'' = v - u(x) about the local fluid velocity (N,3)."""
-    return np.asarray(velocities) - domain.background_velocity(positions)
-
-
-def velocity_covariance(vpp: np.ndarray) -> np.ndarray:
-    """T_ij = <v''_i v''_j> - <v''_i><v''_j> over particles (eq 3-45), shape (3,3)."""
-    mean = vpp.mean(axis=0)
-    return vpp.T @ vpp / vpp.shape[0] - np.outer(mean, mean)
-
-
 def self_diffusivity(t: np.ndarray, msd: np.ndarray, min_points: int = 8,
                      exponent_tol: float = 0.2) -> float | None:
     """D = (1/2) d<dx^2>/dt at long times (eq 3-96), or None while the motion is not diffusive.
@@ -343,8 +333,8 @@ def self_diffusivity(t: np.ndarray, msd: np.ndarray, min_points: int = 8,
 
 def _sample(state: DPSState, domain: Domain, masses: np.ndarray, config: DPSConfig) -> float:
     """Record one sample (time series; accumulators once statistics run); returns instantaneous T."""
-    vpp = fluctuations(domain, state.positions, state.velocities)
-    T_now = float(np.trace(velocity_covariance(vpp)) / 3.0)
+    vpp = velocity_fluctuations(domain, state.positions, state.velocities)
+    T_now = granular_temperature(covariance(vpp))
     state.series_t = np.append(state.series_t, state.time)
     state.series_T = np.append(state.series_T, T_now)
     if not state.stats_started and state.time >= config.warmup - 1e-12 * max(1.0, abs(config.warmup)):
@@ -375,7 +365,7 @@ def _start_statistics(state: DPSState) -> None:
 
 
 def statistics(state: DPSState, domain: Domain, radii: np.ndarray, config: DPSConfig) -> dict:
-    """The CONTRACT.md statistics of a run from its accumulators.
+    """The docs/contract.md statistics of a run from its accumulators.
 
     T (3,3), granular_temperature, kinetic_stress (3,3) = <sum m v''v''>/V, collisional_stress
     (3,3) eq 3-46 (both in units of particle_density), collision_frequency (per particle per time),
@@ -439,16 +429,10 @@ def initial_state(domain: Domain, particles: Particles, config: DPSConfig) -> DP
         i, j, gap = touching[0]
         raise ValueError(f"dps: {len(touching)} overlapping pairs at the start (e.g. {i}, {j}, gap {gap:.3g}); "
                          "hard spheres must start apart")
-    T0 = float(np.trace(velocity_covariance(fluctuations(domain, pos, vel))) / 3.0) if pos.shape[0] else 0.0
+    T0 = granular_temperature(covariance(velocity_fluctuations(domain, pos, vel))) if pos.shape[0] else 0.0
     dt = choose_time_step(domain, particles.radii, config, T0)
     return DPSState(positions=np.ascontiguousarray(pos), velocities=np.ascontiguousarray(vel), dt=dt,
                     skin=config.skin * float(particles.radii.max()), offset=float(domain.offset))
-
-
-def _advance_offset(offset: float, shift: float, lx: float) -> float:
-    """Lees-Edwards offset + shift reduced to [0, Lx) (PeriodicBox.advance arithmetic)."""
-    offset = (offset + shift) % lx
-    return 0.0 if offset >= lx else offset
 
 
 def _domain_at(domain: Domain, offset: float) -> Domain:
@@ -480,7 +464,7 @@ class _PairList:
             pi, pj = np.triu_indices(n, k=1)
         self.pi = np.ascontiguousarray(pi, dtype=np.int64)
         self.pj = np.ascontiguousarray(pj, dtype=np.int64)
-        self.ptr, self.idx = _adjacency(n, self.pi, self.pj)
+        self.ptr, self.idx = adjacency(n, self.pi, self.pj)
         self.path = np.zeros(n)
         self.t_build = state.time
         self.covers_all = not usable
@@ -557,7 +541,7 @@ def simulate(
         while True:
             virial = np.zeros((3, 3))
             wall_imp = np.zeros((2, 3))
-            ncoll, nwall, log_t, log_i, log_j, nlog, status = _step_kernel(
+            ncoll, nwall, log_t, log_i, log_j, nlog, status = step_kernel(
                 state.positions, state.velocities, radii, masses, pairs.ptr, pairs.idx, pairs.pi, pairs.pj,
                 state.dt, inv_tau, gam, lx, ly, lz, state.offset, walls, config.restitution, config.e_wall,
                 pairs.path, state.displacement, virial, wall_imp, log_t, log_i, log_j,
@@ -580,7 +564,7 @@ def simulate(
         growth = pairs.bound(state.time + state.dt) - before
         state.step += 1
         state.time = state.step * state.dt
-        state.offset = _advance_offset(state.offset, gam * ly * state.dt, lx) if not walls else 0.0
+        state.offset = reduce_offset(state.offset + gam * ly * state.dt, lx) if not walls else 0.0
         state.n_collisions += int(ncoll)
         state.n_wall_collisions += int(nwall)
         if state.stats_started:

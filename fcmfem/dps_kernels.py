@@ -9,6 +9,8 @@ import math
 import numba
 import numpy as np
 
+from .cells import wrap_point_xz
+
 #: Contacts are resolved to |r|^2 - sigma^2 <= _CONTACT_TOL sigma^2 (a gap of 5e-13 sigma).
 _CONTACT_TOL = 1e-12
 #: Conservative-advancement iterations allowed per pair prediction (quadratic convergence
@@ -45,7 +47,7 @@ def _flight_factors(t, inv_tau):
 
 
 @numba.njit(cache=True)
-def _flight(x0, y0, z0, vx0, vy0, vz0, t, inv_tau, gam, yc):
+def flight(x0, y0, z0, vx0, vy0, vz0, t, inv_tau, gam, yc):
     """State after an exact drag flight of duration t in u = gam (y - yc) e_x: (x, y, z, vx, vy, vz)."""
     e, s1, s2, s3 = _flight_factors(t, inv_tau)
     w0 = vx0 - gam * (y0 - yc)
@@ -66,7 +68,7 @@ def _peculiar_path_bound(vy0, w0, vz0, t, gam):
 @numba.njit(cache=True)
 def _state_at(pos, vel, loc_t, p, t, inv_tau, gam, yc):
     """State of particle p at step-local time t, from its last update at loc_t[p]."""
-    return _flight(pos[p, 0], pos[p, 1], pos[p, 2], vel[p, 0], vel[p, 1], vel[p, 2],
+    return flight(pos[p, 0], pos[p, 1], pos[p, 2], vel[p, 0], vel[p, 1], vel[p, 2],
                    t - loc_t[p], inv_tau, gam, yc)
 
 
@@ -78,7 +80,7 @@ def _advance(pos, vel, loc_t, path, disp, p, t, inv_tau, gam, yc):
         return
     w0 = vel[p, 0] - gam * (pos[p, 1] - yc)
     path[p] += _peculiar_path_bound(vel[p, 1], w0, vel[p, 2], dt, gam)
-    x, y, z, vx, vy, vz = _flight(pos[p, 0], pos[p, 1], pos[p, 2], vel[p, 0], vel[p, 1], vel[p, 2],
+    x, y, z, vx, vy, vz = flight(pos[p, 0], pos[p, 1], pos[p, 2], vel[p, 0], vel[p, 1], vel[p, 2],
                                   dt, inv_tau, gam, yc)
     disp[p, 0] += x - pos[p, 0]
     disp[p, 1] += y - pos[p, 1]
@@ -140,7 +142,7 @@ def _first_contact(rx, ry, rz, gx, gy, gz, sigma, horizon, inv_tau, gam):
     m = 2.0 * rmax * amax  # -f'' <= m on [0, horizon]
     t = 0.0
     for _ in range(_MAX_ITER):
-        x, y, z, ux, uy, uz = _flight(rx, ry, rz, gx, gy, gz, t, inv_tau, gam, 0.0)
+        x, y, z, ux, uy, uz = flight(rx, ry, rz, gx, gy, gz, t, inv_tau, gam, 0.0)
         f = x * x + y * y + z * z - s2
         fp = 2.0 * (x * ux + y * uy + z * uz)
         if f <= tol:
@@ -162,7 +164,7 @@ def _first_contact(rx, ry, rz, gx, gy, gz, sigma, horizon, inv_tau, gam):
         if t > horizon:
             return np.inf
     # a near-grazing approach that did not converge: contact if it is (almost) there
-    x, y, z, ux, uy, uz = _flight(rx, ry, rz, gx, gy, gz, t, inv_tau, gam, 0.0)
+    x, y, z, ux, uy, uz = flight(rx, ry, rz, gx, gy, gz, t, inv_tau, gam, 0.0)
     if x * x + y * y + z * z - s2 < 1e-8 * s2 and x * ux + y * uy + z * uz < 0.0:
         return t
     return np.inf
@@ -257,7 +259,7 @@ def _heap_grow(ht, hp):
 
 
 @numba.njit(cache=True)
-def _adjacency(n, pair_i, pair_j):
+def adjacency(n, pair_i, pair_j):
     """CSR neighbour lists (ptr (n+1,), idx (2P,)) of a symmetric pair list."""
     count = np.zeros(n + 1, dtype=np.int64)
     for k in range(pair_i.size):
@@ -336,7 +338,7 @@ def _collide_pair(pos, vel, mass, i, j, e, gam, lx, ly, lz, offset_t, periodic_y
 
 
 @numba.njit(cache=True)
-def _step_kernel(pos, vel, radii, mass, nb_ptr, nb_idx, pair_i, pair_j, dt, inv_tau, gam,
+def step_kernel(pos, vel, radii, mass, nb_ptr, nb_idx, pair_i, pair_j, dt, inv_tau, gam,
                  lx, ly, lz, offset0, walls, e_pp, e_pw, path, disp, virial, wall_impulse,
                  log_t, log_i, log_j, record, max_events):
     """Advance all particles by dt with every collision in order; positions are wrapped at the end.
@@ -433,11 +435,6 @@ def _wrap_all(pos, vel, lx, ly, lz, offset, gam, periodic_y):
                 pos[p, 1] -= k * ly
                 pos[p, 0] -= k * offset
                 vel[p, 0] -= k * gam * ly
-        pos[p, 0] -= lx * math.floor(pos[p, 0] / lx)
-        if pos[p, 0] >= lx:
-            pos[p, 0] -= lx
-        pos[p, 2] -= lz * math.floor(pos[p, 2] / lz)
-        if pos[p, 2] >= lz:
-            pos[p, 2] -= lz
+        wrap_point_xz(pos, p, lx, lz)
 
 

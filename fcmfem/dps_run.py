@@ -15,16 +15,16 @@ from pathlib import Path
 import numpy as np
 
 from . import dps
-from .dynamics import TrajectoryWriter
-from .output import save_npz_atomic, write_json_atomic
+from .backends import model_description
+from .output import progress, save_npz_atomic, write_json_atomic
+from .results import run_results, run_timing
+from .trajectory import TrajectoryWriter
 
 log = logging.getLogger(__name__)
 
 
 def run_dps_scene(scene, state, out: Path, resume: bool = False) -> dict:
-    """Run a DPS scene to ``time.steps`` and write results.json (CONTRACT.md keys)."""
-    from .run import model_description
-
+    """Run a DPS scene to ``time.steps`` and write results.json (docs/contract.md keys)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     domain = scene.domain()
@@ -60,25 +60,16 @@ def run_dps_scene(scene, state, out: Path, resume: bool = False) -> dict:
 
     def snapshot(ds: dps.DPSState) -> dict:
         stats = dps.statistics(ds, domain, state.radii, cfg)
-        return {
-            "velocity": ds.velocities, "angular_velocity": np.zeros_like(ds.velocities),
-            "stresslet": np.zeros((state.n, 3, 3)), "positions": ds.positions, "radii": state.radii,
-            "model": {**model_description(scene, state), "relaxation_time": cfg.relaxation_time,
-                      "particle_density": cfg.particle_density},
-            "statistics": stats,
-            "timing": {"setup_s": 0.0, "solve_s": time.perf_counter() - t0, "steps": ds.step,
-                       "particle_steps_per_s": None, "dt": ds.dt},
-            "solver": {"backend": "dps", "event_driven": True, "dt": ds.dt, "collisions": ds.n_collisions,
-                       "wall_collisions": ds.n_wall_collisions},
-            "warnings": [],
-            "time": ds.time,
-            "lees_edwards_offset": ds.offset,
-        }
-
-    from .dynamics import _progress
+        model = {**model_description(scene), "relaxation_time": cfg.relaxation_time,
+                 "particle_density": cfg.particle_density}
+        timing = {**run_timing(0.0, time.perf_counter() - t0, ds.step, None), "dt": ds.dt}
+        solver = {"backend": "dps", "event_driven": True, "dt": ds.dt, "collisions": ds.n_collisions,
+                  "wall_collisions": ds.n_wall_collisions}
+        return run_results(ds.positions, state.radii, model, stats, timing, solver, [], ds.velocities,
+                           time=ds.time, lees_edwards_offset=ds.offset)
 
     steps = scene.time["steps"]
-    bar = _progress(steps, dstate.step, scene.name) if steps - dstate.step > 500 else None
+    bar = progress(steps, dstate.step, scene.name) if steps - dstate.step > 500 else None
 
     def on_sample(ds: dps.DPSState, sample: dict) -> None:
         if bar is not None:

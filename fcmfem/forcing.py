@@ -35,9 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Default truncation radius of every envelope, in units of the monopole width sigma.  The
-#: Gaussian mass outside 6 sigma is 6e-8, below the accuracy any backend here reaches.
-DEFAULT_TRUNCATION = 6.0
+from . import defaults
 
 SQRT_PI = np.sqrt(np.pi)
 #: a / sigma' (Lomholt & Maxey 2003)
@@ -76,7 +74,7 @@ class Envelopes:
     cutoff: np.ndarray
 
     @classmethod
-    def from_radii(cls, radius: np.ndarray, truncation: float = DEFAULT_TRUNCATION) -> "Envelopes":
+    def from_radii(cls, radius: np.ndarray, truncation: float = defaults.TRUNCATION) -> "Envelopes":
         radius = np.asarray(radius, dtype=float).reshape(-1)
         sigma = monopole_sigma(radius)
         return cls(radius, sigma, dipole_sigma(radius), truncation * sigma)

@@ -12,7 +12,7 @@ positive definite (it is minus the dipole block of the symmetric FCM mobility, w
 dissipation -S:E is positive), so it is solved by conjugate gradients whose matrix-vector
 product is one Stokes solve.
 
-Any object implementing :class:`StokesBackend` can be used: ``stokes.FEMBackend`` (finite
+Any object implementing :class:`StokesBackend` can be used: ``fem.FEMBackend`` (finite
 elements, periodic or wall-bounded) or ``spectral.SpectralBackend`` (FFT, periodic).
 """
 
@@ -24,6 +24,7 @@ from typing import Protocol
 
 import numpy as np
 
+from . import defaults
 from .forcing import Moments, dipole_tensor, from_traceless5, to_traceless5
 
 log = logging.getLogger(__name__)
@@ -62,6 +63,11 @@ class ShearFlow:
 
     rate: float = 0.0
     y0: float = 0.0
+
+    @classmethod
+    def of_domain(cls, domain) -> "ShearFlow":
+        """The background of a ``domains`` box: its shear rate about the mid-plane y0 = Ly/2."""
+        return cls(domain.shear_rate, 0.5 * domain.size[1])
 
     def moments(self, positions: np.ndarray) -> Moments:
         """Exact filtered background at particle centres: linear flows are filtered exactly."""
@@ -110,8 +116,8 @@ def solve_mobility(
     torque: np.ndarray | None = None,
     background: ShearFlow | None = None,
     dipole: str = "stresslet",
-    rtol: float = 1e-6,
-    maxiter: int = 200,
+    rtol: float = defaults.RIGIDITY_RTOL,
+    maxiter: int = defaults.RIGIDITY_MAXITER,
     initial_stresslet: np.ndarray | None = None,
 ) -> MobilityResult:
     """Solve the FCM mobility problem for N particles.

@@ -1,4 +1,7 @@
-"""results.json and other run outputs: JSON-safe conversion and atomic writes."""
+"""Run outputs: JSON-safe conversion, atomic writes, the progress bar and the MPI rank.
+
+The bottom layer of the package: nothing here knows about particles or solvers.
+"""
 
 from __future__ import annotations
 
@@ -63,3 +66,22 @@ def save_npz_atomic(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> N
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def mpi_rank() -> int:
+    """This process's rank in MPI_COMM_WORLD (0 without MPI): only rank 0 writes files."""
+    try:
+        from mpi4py import MPI
+
+        return MPI.COMM_WORLD.rank
+    except ImportError:  # pragma: no cover - mpi4py comes with DOLFINx
+        return 0
+
+
+def progress(total: int, initial: int, desc: str):
+    """A tqdm bar counting steps (it hides itself when not on a terminal), or None without tqdm."""
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover - tqdm comes from Debian
+        return None
+    return tqdm(total=total, initial=initial, desc=desc, unit="step", disable=None, mininterval=2.0, leave=False)

@@ -21,18 +21,9 @@ from typing import Sequence
 import numba
 import numpy as np
 
-from .particles import (
-    Domain,
-    _cell_counts,
-    _cell_index,
-    _domain_params,
-    _min_image,
-    _neighbour_cells,
-    _pairs_kernel,
-    _wrap_point,
-    overlaps,
-    wall_violations,
-)
+from .cells import cell_counts, cell_index, domain_params, min_image, neighbour_cells, pairs_kernel, wrap_point
+from .domains import Domain
+from .particles import overlaps, wall_violations
 
 logger = logging.getLogger("fcmfem.particles")
 
@@ -104,10 +95,10 @@ def _rsa_kernel(placed, n_placed, r, ylo, yhi, uniforms, lx, ly, lz, offset, per
     head = -np.ones(ncell, dtype=np.int64)
     nxt = -np.ones(npart, dtype=np.int64)
     for p in range(n_placed):
-        c = _cell_index(placed[p, 0], placed[p, 1], placed[p, 2], hx, hy, hz, nx, ny, nz)
+        c = cell_index(placed[p, 0], placed[p, 1], placed[p, 2], hx, hy, hz, nx, ny, nz)
         nxt[p] = head[c]
         head[c] = p
-    nb_start, nb_cells = _neighbour_cells(nx, ny, nz, hx, offset, periodic_y)
+    nb_start, nb_cells = neighbour_cells(nx, ny, nz, hx, offset, periodic_y)
     used = 0
     while n_placed < npart and used < uniforms.shape[0]:
         p = n_placed
@@ -115,12 +106,12 @@ def _rsa_kernel(placed, n_placed, r, ylo, yhi, uniforms, lx, ly, lz, offset, per
         y = ylo[p] + uniforms[used, 1] * (yhi[p] - ylo[p])
         z = uniforms[used, 2] * lz
         used += 1
-        c = _cell_index(x, y, z, hx, hy, hz, nx, ny, nz)
+        c = cell_index(x, y, z, hx, hy, hz, nx, ny, nz)
         ok = True
         for k in range(nb_start[c], nb_start[c + 1]):
             q = head[nb_cells[k]]
             while q >= 0:
-                dx, dy, dz = _min_image(x - placed[q, 0], y - placed[q, 1], z - placed[q, 2],
+                dx, dy, dz = min_image(x - placed[q, 0], y - placed[q, 1], z - placed[q, 2],
                                         lx, ly, lz, offset, periodic_y)
                 s = r[p] + r[q]
                 if dx * dx + dy * dy + dz * dz < s * s:
@@ -144,7 +135,7 @@ def _max_overlap(pos, r, pi, pj, lx, ly, lz, offset, periodic_y):
     worst = -np.inf
     for k in range(pi.size):
         i, j = pi[k], pj[k]
-        dx, dy, dz = _min_image(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], pos[i, 2] - pos[j, 2],
+        dx, dy, dz = min_image(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], pos[i, 2] - pos[j, 2],
                                 lx, ly, lz, offset, periodic_y)
         ov = r[i] + r[j] - math.sqrt(dx * dx + dy * dy + dz * dz)
         if ov > worst:
@@ -158,7 +149,7 @@ def _push(pos, p, step, dx, dy, dz, ylo, yhi, lx, ly, lz, offset, periodic_y):
     pos[p, 0] += step * dx
     pos[p, 1] = min(max(pos[p, 1] + step * dy, ylo[p]), yhi[p])
     pos[p, 2] += step * dz
-    _wrap_point(pos, p, lx, ly, lz, offset, periodic_y)
+    wrap_point(pos, p, lx, ly, lz, offset, periodic_y)
 
 
 @numba.njit(cache=True)
@@ -173,13 +164,13 @@ def _relax_kernel(pos, r, ylo, yhi, tol, max_sweeps, skin, lx, ly, lz, offset, p
     npart = pos.shape[0]
     cutoff = 2.0 * r.max() + skin
     moved = np.zeros(npart)
-    pi, pj, _ = _pairs_kernel(pos, pos, cutoff, lx, ly, lz, offset, periodic_y, nx, ny, nz)
+    pi, pj, _ = pairs_kernel(pos, pos, cutoff, lx, ly, lz, offset, periodic_y, nx, ny, nz)
     vol = r * r * r
     for sweep in range(max_sweeps):
         worst = 0.0
         for k in range(pi.size):
             i, j = pi[k], pj[k]
-            dx, dy, dz = _min_image(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], pos[i, 2] - pos[j, 2],
+            dx, dy, dz = min_image(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], pos[i, 2] - pos[j, 2],
                                     lx, ly, lz, offset, periodic_y)
             dist = math.sqrt(dx * dx + dy * dy + dz * dz)
             ov = r[i] + r[j] - dist
@@ -200,9 +191,9 @@ def _relax_kernel(pos, r, ylo, yhi, tol, max_sweeps, skin, lx, ly, lz, offset, p
             if final <= tol:
                 return sweep + 1, final
         if 2.0 * moved.max() > skin:
-            pi, pj, _ = _pairs_kernel(pos, pos, cutoff, lx, ly, lz, offset, periodic_y, nx, ny, nz)
+            pi, pj, _ = pairs_kernel(pos, pos, cutoff, lx, ly, lz, offset, periodic_y, nx, ny, nz)
             moved[:] = 0.0
-    pi, pj, _ = _pairs_kernel(pos, pos, cutoff, lx, ly, lz, offset, periodic_y, nx, ny, nz)
+    pi, pj, _ = pairs_kernel(pos, pos, cutoff, lx, ly, lz, offset, periodic_y, nx, ny, nz)
     return max_sweeps, _max_overlap(pos, r, pi, pj, lx, ly, lz, offset, periodic_y)
 
 
@@ -217,13 +208,13 @@ def _hard_sphere_mc(pos, r, ylo, yhi, picks, steps, lx, ly, lz, offset, periodic
     """
     npart = pos.shape[0]
     hx, hy, hz = lx / nx, ly / ny, lz / nz
-    nb_start, nb_cells = _neighbour_cells(nx, ny, nz, hx, offset, periodic_y)
+    nb_start, nb_cells = neighbour_cells(nx, ny, nz, hx, offset, periodic_y)
     head = -np.ones(nx * ny * nz, dtype=np.int64)
     nxt = -np.ones(npart, dtype=np.int64)
     prv = -np.ones(npart, dtype=np.int64)
     cell = np.empty(npart, dtype=np.int64)
     for p in range(npart):
-        c = _cell_index(pos[p, 0], pos[p, 1], pos[p, 2], hx, hy, hz, nx, ny, nz)
+        c = cell_index(pos[p, 0], pos[p, 1], pos[p, 2], hx, hy, hz, nx, ny, nz)
         _link(p, c, head, nxt, prv, cell)
     trial = np.empty((1, 3))
     accepted = 0
@@ -234,15 +225,15 @@ def _hard_sphere_mc(pos, r, ylo, yhi, picks, steps, lx, ly, lz, offset, periodic
         trial[0, 2] = pos[p, 2] + steps[k, 2]
         if trial[0, 1] < ylo[p] or trial[0, 1] > yhi[p]:
             continue
-        _wrap_point(trial, 0, lx, ly, lz, offset, periodic_y)
+        wrap_point(trial, 0, lx, ly, lz, offset, periodic_y)
         x, y, z = trial[0, 0], trial[0, 1], trial[0, 2]
-        c_new = _cell_index(x, y, z, hx, hy, hz, nx, ny, nz)
+        c_new = cell_index(x, y, z, hx, hy, hz, nx, ny, nz)
         ok = True
         for kk in range(nb_start[c_new], nb_start[c_new + 1]):
             o = head[nb_cells[kk]]
             while o >= 0:
                 if o != p:
-                    dx, dy, dz = _min_image(
+                    dx, dy, dz = min_image(
                         x - pos[o, 0], y - pos[o, 1], z - pos[o, 2], lx, ly, lz, offset, periodic_y
                     )
                     s = r[p] + r[o]
@@ -337,7 +328,7 @@ def random_positions(
             f"use fewer or smaller particles or a larger box"
         )
     ylo, yhi = _centre_bounds(domain, radii, float(wall_gap))
-    lx, ly, lz, offset, periodic_y = _domain_params(domain)
+    lx, ly, lz, offset, periodic_y = domain_params(domain)
     skin = _placement_skin(domain, r_eff, npart)
 
     order = np.argsort(-radii, kind="stable")  # RSA places the large spheres first
@@ -401,10 +392,10 @@ def _rsa_stage(domain, rng, r_sorted, ylo, yhi, lam):
     Returns (centres (N,3) in placement order, the lam used).
     """
     npart = r_sorted.size
-    lx, ly, lz, offset, periodic_y = _domain_params(domain)
+    lx, ly, lz, offset, periodic_y = domain_params(domain)
     for _ in range(_RSA_RETRIES):
         r = lam * r_sorted
-        nx, ny, nz = _cell_counts(domain, 2.0 * float(r.max()), npart)
+        nx, ny, nz = cell_counts(domain, 2.0 * float(r.max()), npart)
         placed = np.zeros((npart, 3))
         n_placed, tries = 0, 0
         budget = _RSA_TRIES_PER_SPHERE * npart
@@ -428,12 +419,12 @@ def _rsa_stage(domain, rng, r_sorted, ylo, yhi, lam):
 def _growth_stage(domain, placed, r_sorted, ylo, yhi, lam, skin) -> None:
     """Grow radii from lam * r_sorted to full size, relaxing overlaps at each step (in place)."""
     npart = r_sorted.size
-    lx, ly, lz, offset, periodic_y = _domain_params(domain)
+    lx, ly, lz, offset, periodic_y = domain_params(domain)
     if domain.walls:
         relax_lo, relax_hi = ylo, yhi
     else:
         relax_lo, relax_hi = np.full(npart, -np.inf), np.full(npart, np.inf)
-    nx, ny, nz = _cell_counts(domain, 2.0 * float(r_sorted.max()) * (1.0 + _RELAX_MARGIN) + skin, npart)
+    nx, ny, nz = cell_counts(domain, 2.0 * float(r_sorted.max()) * (1.0 + _RELAX_MARGIN) + skin, npart)
     rmin = float(r_sorted.min())
     stages, sweeps = 0, 0
     while True:
@@ -463,11 +454,11 @@ def _mc_stage(domain, rng, placed, r_sorted, ylo, yhi, sweeps) -> None:
     npart = r_sorted.size
     if sweeps <= 0 or npart < 2:
         return
-    lx, ly, lz, offset, periodic_y = _domain_params(domain)
+    lx, ly, lz, offset, periodic_y = domain_params(domain)
     r = r_sorted * (1.0 + 0.5 * _RELAX_MARGIN)
     if not domain.walls:
         ylo, yhi = np.full(npart, -np.inf), np.full(npart, np.inf)
-    nx, ny, nz = _cell_counts(domain, 2.0 * float(r.max()), npart)
+    nx, ny, nz = cell_counts(domain, 2.0 * float(r.max()), npart)
     moves, accepted = sweeps * npart, 0
     for first in range(0, moves, _MC_CHUNK):
         # random numbers in chunks bound the memory of long runs

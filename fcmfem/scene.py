@@ -1,4 +1,4 @@
-"""Scene files: the TOML schema of CONTRACT.md, defaults, validation and ``--set`` overrides.
+"""Scene files: the TOML schema of the user contract (docs/contract.md), defaults, validation and ``--set`` overrides.
 
 A scene is read in three steps, each of which may only fail with a :class:`SceneError`
 listing every problem found (one line each, naming the key and the fix):
@@ -23,6 +23,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from . import defaults
 
 
 class SceneError(ValueError):
@@ -76,20 +78,20 @@ SCHEMA: dict[str, dict[str, tuple[str, Any]]] = {
     "model.lubrication": {"range": ("float+", 2.2)},
     "solver": {
         "backend": ("str:fem|spectral", "fem"),
-        "cells": ("ivec3+", [16, 16, 16]),
+        "cells": ("ivec3+", list(defaults.FEM_CELLS)),
         "mesh": ("str", None),
-        "degree": ("int+", 2),
-        "linear": ("str:fieldsplit|lu", "fieldsplit"),
-        "rtol": ("float+", 1e-8),
-        "grid": ("ivec3+", [64, 64, 64]),
-        "truncation": ("float+", 6.0),
+        "degree": ("int+", defaults.FEM_DEGREE),
+        "linear": ("str:fieldsplit|lu", defaults.FEM_LINEAR),
+        "rtol": ("float+", defaults.FEM_RTOL),
+        "grid": ("ivec3+", list(defaults.SPECTRAL_GRID)),
+        "truncation": ("float+", defaults.TRUNCATION),
         "petsc_options": ("table", None),
-        "rigidity_rtol": ("float+", 1e-6),
-        "rigidity_maxiter": ("int+", 200),
+        "rigidity_rtol": ("float+", defaults.RIGIDITY_RTOL),
+        "rigidity_maxiter": ("int+", defaults.RIGIDITY_MAXITER),
     },
     "time": {
         "steps": ("int0+", 0),
-        "dt": ("float+", None),
+        "dt": ("float+", None),  # None: defaults.FCM_DT for fcm; dps picks its own
         "scheme": ("str:ab4|ab2|euler", "ab4"),
         "mode": ("str:dynamic|static", "dynamic"),
         "samples": ("int+", 1),
@@ -130,11 +132,15 @@ class Scene:
 
     # -- derived -----------------------------------------------------------------------
     def domain(self):
-        """The particles.PeriodicBox or particles.CouetteSlab of this scene."""
-        from . import particles
+        """The ``domains.PeriodicBox`` or ``domains.CouetteSlab`` of this scene (a new one per call)."""
+        from .domains import make_domain
 
-        cls = particles.PeriodicBox if self.domain_kind == "periodic" else particles.CouetteSlab
-        return cls(size=self.size.copy(), shear_rate=self.shear_rate)
+        return make_domain(self.domain_kind, self.size.copy(), self.shear_rate)
+
+    @property
+    def dt(self) -> float:
+        """The FCM time step: ``time.dt``, or ``defaults.FCM_DT`` when the scene gives none."""
+        return self.time["dt"] if self.time.get("dt") is not None else defaults.FCM_DT
 
     def particle_state(self):
         """Place the particles (random placement if asked) and check overlaps and walls.
@@ -142,28 +148,27 @@ class Scene:
         Returns a ``particles.Particles``; raises SceneError naming overlapping pairs, particles
         outside the box and placements that cannot be made.
         """
-        from . import particles
+        from . import placement
+        from .particles import Particles
 
         domain = self.domain()
         problems: list[str] = []
         if self.positions is not None:
             radii = self.radius
-            species = np.zeros(radii.size, dtype=int)
             pos = self.positions
-            species_index = np.unique(radii, return_inverse=True)[1]
-            species = species_index.astype(int)
+            species = np.unique(radii, return_inverse=True)[1].astype(int)
         else:
-            radii, species = _random_radii(self, domain)
+            radii, species = placement.species_radii(domain, _species_table(self))
             try:
-                pos = particles.random_positions(
+                pos = placement.random_positions(
                     domain, radii, seed=int(self.random["seed"]), min_gap=float(self.random["min_gap"])
                 )
-            except particles.PlacementError as exc:
+            except placement.PlacementError as exc:
                 raise SceneError([f"particles.random: {exc}"]) from None
         problems += _geometry_problems(domain, pos, radii)
         if problems:
             raise SceneError(problems)
-        state = particles.Particles(positions=pos, radii=radii, species=species)
+        state = Particles(positions=pos, radii=radii, species=species)
         if self.velocity is not None:
             state.velocities = self.velocity.copy()
         return state
@@ -173,43 +178,28 @@ class Scene:
         return self.model["kind"]
 
 
-def _random_radii(scene: Scene, domain) -> tuple[np.ndarray, np.ndarray]:
-    from . import particles
-
+def _species_table(scene: Scene) -> list[dict]:
+    """``placement.species_radii``'s species list for a [particles.random] table."""
     rnd = scene.random
     if rnd.get("species"):
-        specs = [(float(s["radius"]), s) for s in rnd["species"]]
-        radii_list, species_list = [], []
-        for k, (a, s) in enumerate(specs):
-            if "count" in s:
-                n = int(s["count"])
-            else:
-                n = int(round(float(s["volume_fraction"]) * domain.volume() / (4.0 / 3.0 * math.pi * a**3)))
-            radii_list.append(np.full(n, a))
-            species_list.append(np.full(n, k))
-        return np.concatenate(radii_list), np.concatenate(species_list).astype(int)
-    a = float(scene.radius[0])
-    if rnd.get("count") is not None:
-        n = int(rnd["count"])
-    else:
-        n = int(round(float(rnd["volume_fraction"]) * domain.volume() / (4.0 / 3.0 * math.pi * a**3)))
-    del particles
-    return np.full(n, a), np.zeros(n, dtype=int)
+        return rnd["species"]
+    key = "count" if rnd.get("count") is not None else "volume_fraction"
+    return [{"radius": float(scene.radius[0]), key: rnd[key]}]
 
 
 def _geometry_problems(domain, pos: np.ndarray, radii: np.ndarray) -> list[str]:
     """Overlapping pairs, particles outside the box and particles crossing a wall."""
+    from .particles import overlaps, wall_violations
+
     problems: list[str] = []
     size = domain.size
     for i in np.nonzero(np.any((pos < 0.0) | (pos > size), axis=1))[0][:10]:
         problems.append(
             f"particles.positions[{i}] = {pos[i].tolist()} lies outside the box [0, {size.tolist()}]: move it inside"
         )
-    if getattr(domain, "walls", False):
-        y = pos[:, 1]
-        bad = np.nonzero((y - radii < 0.0) | (y + radii > size[1]))[0]
-        for i in bad[:10]:
-            problems.append(
+    y = pos[:, 1]
+    for i, _ in wall_violations(domain, pos, radii)[:10]:
+        problems.append(
                 f"particles.positions[{i}]: sphere of radius {radii[i]:g} at y = {y[i]:g} crosses a wall "
                 f"(needs {radii[i]:g} <= y <= {size[1] - radii[i]:g})"
             )
@@ -334,7 +324,7 @@ def parse_scene(table: dict, source: Path | None = None) -> Scene:
     if size is not None and positions is None and random is not None:
         _check_fraction(random, radius, size, problems)
     if not problems and size is not None:
-        problems += _memory_problems(mod, sol, size)
+        problems += _memory_problems(mod, sol)
     if problems:
         raise SceneError(problems)
     return Scene(
@@ -474,7 +464,10 @@ def _check_random(rnd: dict, par: dict, table_particles: dict, problems: list[st
         problems.append("particles.radius: random placement takes one radius (use particles.random.species for several)")
 
 
-#: Random close packing of monodisperse spheres; no random placement gets past it.
+#: Volume fraction above which ``check`` refuses a random placement at once.  It sits below
+#: ``placement.PHI_MAX_RANDOM`` (0.60, what ``random_positions`` itself attempts with the radii
+#: inflated by min_gap / 2) because the nominal fraction checked here excludes min_gap; which of
+#: the two limits should govern is left to the physics issue.
 MAX_PLACEABLE_FRACTION = 0.55
 
 
@@ -566,7 +559,7 @@ def _available_memory() -> float:
     return 8e9
 
 
-def estimate_memory(mod: dict, sol: dict, size: np.ndarray) -> float:
+def estimate_memory(mod: dict, sol: dict) -> float:
     """Rough peak memory (bytes) of the Stokes solver a scene asks for.
 
     FE: about 25 n^3 dofs for P2-P1 on n^3 cubes of six tetrahedra; fieldsplit/AMG needs about
@@ -576,19 +569,19 @@ def estimate_memory(mod: dict, sol: dict, size: np.ndarray) -> float:
     if mod.get("kind") == "dps":
         return 0.0
     if sol.get("backend") == "spectral":
-        return 30 * 8.0 * float(np.prod(sol.get("grid", [64, 64, 64])))
+        return 30 * 8.0 * float(np.prod(sol.get("grid", defaults.SPECTRAL_GRID)))
     if sol.get("mesh") is not None:
         return 0.0
-    cells = np.asarray(sol.get("cells", [16, 16, 16]), dtype=float)
-    k = sol.get("degree", 2)
+    cells = np.asarray(sol.get("cells", defaults.FEM_CELLS), dtype=float)
+    k = sol.get("degree", defaults.FEM_DEGREE)
     dofs = 3 * np.prod(k * cells + 1) + np.prod((k - 1) * cells + 1)
     if sol.get("linear") == "lu":
         return 60e3 * dofs * (dofs / 5e4) ** (1.0 / 3.0)
     return 8e3 * dofs
 
 
-def _memory_problems(mod: dict, sol: dict, size: np.ndarray) -> list[str]:
-    need = estimate_memory(mod, sol, size)
+def _memory_problems(mod: dict, sol: dict) -> list[str]:
+    need = estimate_memory(mod, sol)
     have = _available_memory()
     if need > 0.9 * have:
         what = f"solver.grid = {sol.get('grid')}" if sol.get("backend") == "spectral" else f"solver.cells = {sol.get('cells')} ({sol.get('linear')})"

@@ -30,7 +30,7 @@ sigma' = 0.81 sigma converges more slowly than the monopole, so sigma'/dx sets t
 
 Truncation (4000 spheres at phi = 0.15, sigma = 1.5 dx, benchmarks/bench_spectral.py table 2,
 max error over particles relative to the RMS, against 9 sigma): the default 6 sigma
-(``forcing.DEFAULT_TRUNCATION``) costs 4e-7 in V and 1e-7 in Omega and E; 5 sigma costs 8e-5 /
+(``defaults.TRUNCATION``) costs 4e-7 in V and 1e-7 in Omega and E; 5 sigma costs 8e-5 /
 2e-5 / 3e-5 for 0.58 of the stencil points; 4 sigma 6e-3 / 2e-3 / 3e-3 for 0.30 of them.
 
 Cost: the stencils of a dense suspension cover the grid several times over (at the thesis scale,
@@ -54,7 +54,7 @@ import numpy as np
 import scipy.fft
 from numpy.typing import ArrayLike
 
-from . import forcing
+from . import defaults, forcing, spectral_kernels
 from .forcing import Envelopes, Moments, velocity_gradient_moments_to
 
 log = logging.getLogger(__name__)
@@ -63,273 +63,6 @@ log = logging.getLogger(__name__)
 MIN_POINTS_PER_SIGMA = 1.0
 #: sigma/dx of the thesis's runs, quoted in warnings as the recommended resolution.
 THESIS_POINTS_PER_SIGMA = 1.5
-
-
-# ----------------------------------------------------------------------------------------------
-# Grid geometry of one particle: its stencil along one axis
-# ----------------------------------------------------------------------------------------------
-
-
-@numba.njit(cache=True, inline="always")
-def _axis_window(y: float, cutoff: float, h: float, n: int) -> tuple[int, int]:
-    """First unwrapped grid index and count of the points with |i h - y| <= cutoff.
-
-    At most n points are returned (those in (y - L/2, y + L/2]) so that a grid point is never
-    visited twice when the cutoff exceeds half the box: every point then carries its minimum
-    image displacement, as in ``forcing``.
-    """
-    lo = math.ceil((y - cutoff) / h)
-    hi = math.floor((y + cutoff) / h)
-    if hi - lo + 1 > n:
-        lo = math.floor((y - 0.5 * n * h) / h) + 1
-        hi = lo + n - 1
-    return lo, hi - lo + 1
-
-
-@numba.njit(cache=True, inline="always")
-def _axis_factors(y, lo, count, h, n, sigma_m, sigma_d, d, em, ed, idx):
-    """Fill displacements d, 1D Gaussian factors em (width sigma_m), ed (sigma_d), wrapped indices."""
-    am = -0.5 / (sigma_m * sigma_m)
-    ad = -0.5 / (sigma_d * sigma_d)
-    for i in range(count):
-        g = lo + i
-        x = g * h - y
-        d[i] = x
-        em[i] = math.exp(am * x * x)
-        ed[i] = math.exp(ad * x * x)
-        idx[i] = g % n
-
-
-# ----------------------------------------------------------------------------------------------
-# Spreading (eq 2-9) and filtering (eqs 2-11, 2-13, 2-14) kernels
-# ----------------------------------------------------------------------------------------------
-
-
-@numba.njit(cache=True)
-def _stencil(p, pos, sig_m, sig_d, cut, h, shape):
-    """Separable stencil of particle p: per-axis displacements, 1D Gaussian factors, wrapped indices.
-
-    Returns (dx, dy, dz, exm, eym, ezm, exd, eyd, ezdd, ix, iy, iz, loz) where e?m use the monopole
-    width, e?d the dipole width, and ezdd = ezd * dz (the z profile of the dipole gradient).
-    """
-    nx, ny, nz = shape
-    hx, hy, hz = h
-    rc = cut[p]
-    lox, mx = _axis_window(pos[p, 0], rc, hx, nx)
-    loy, my = _axis_window(pos[p, 1], rc, hy, ny)
-    loz, mz = _axis_window(pos[p, 2], rc, hz, nz)
-    sm, sd = sig_m[p], sig_d[p]
-    dx, exm, exd, ix = np.empty(mx), np.empty(mx), np.empty(mx), np.empty(mx, np.int64)
-    dy, eym, eyd, iy = np.empty(my), np.empty(my), np.empty(my), np.empty(my, np.int64)
-    dz, ezm, ezd, iz = np.empty(mz), np.empty(mz), np.empty(mz), np.empty(mz, np.int64)
-    _axis_factors(pos[p, 0], lox, mx, hx, nx, sm, sd, dx, exm, exd, ix)
-    _axis_factors(pos[p, 1], loy, my, hy, ny, sm, sd, dy, eym, eyd, iy)
-    _axis_factors(pos[p, 2], loz, mz, hz, nz, sm, sd, dz, ezm, ezd, iz)
-    return dx, dy, dz, exm, eym, ezm, exd, eyd, ezd, ezd * dz, ix, iy, iz, loz
-
-
-@numba.njit(cache=True, inline="always")
-def _row_range(yz, r2, rc2, hz, loz, mz):
-    """Stencil positions [k0, k1) of the z-row at squared in-plane distance r2 inside the cutoff sphere."""
-    s = math.sqrt(rc2 - r2)
-    k0 = max(0, math.ceil((yz - s) / hz) - loz)
-    k1 = min(mz, math.floor((yz + s) / hz) - loz + 1)
-    return k0, k1
-
-
-@numba.njit(cache=True, fastmath=True)
-def _spread_one(p, pos, sig_m, sig_d, cut, force, gs, h, shape, fx, fy, fz, use_f, use_g):
-    """Add particle p's force density F Delta + G . grad Delta' (eq 2-9) to the grid fx, fy, fz.
-
-    gs is the (N,3,3) array -G / sigma'^2, so that G_ij d_j Delta' = gs_ij (x_j - Y_j) Delta'.
-    Along a z-row the density is A ezm + B ezd + C ezd*dz with row constants A, B, C (3-vectors).
-    """
-    nz = shape[2]
-    hz = h[2]
-    dx, dy, dz, exm, eym, ezm, exd, eyd, ezd, ezdd, ix, iy, iz, loz = _stencil(p, pos, sig_m, sig_d, cut, h, shape)
-    sm, sd = sig_m[p], sig_d[p]
-    cm = (2.0 * math.pi * sm * sm) ** -1.5 if use_f else 0.0
-    cd = (2.0 * math.pi * sd * sd) ** -1.5 if use_g else 0.0
-    rc2 = cut[p] * cut[p]
-    mz = dz.size
-    for a in range(dx.size):
-        for b in range(dy.size):
-            r2 = dx[a] * dx[a] + dy[b] * dy[b]
-            if r2 > rc2:
-                continue
-            k0, k1 = _row_range(pos[p, 2], r2, rc2, hz, loz, mz)
-            gm = cm * exm[a] * eym[b]
-            gd = cd * exd[a] * eyd[b]
-            a0, a1, a2 = force[p, 0] * gm, force[p, 1] * gm, force[p, 2] * gm
-            b0 = (gs[p, 0, 0] * dx[a] + gs[p, 0, 1] * dy[b]) * gd
-            b1 = (gs[p, 1, 0] * dx[a] + gs[p, 1, 1] * dy[b]) * gd
-            b2 = (gs[p, 2, 0] * dx[a] + gs[p, 2, 1] * dy[b]) * gd
-            c0, c1, c2 = gs[p, 0, 2] * gd, gs[p, 1, 2] * gd, gs[p, 2, 2] * gd
-            i, j = ix[a], iy[b]
-            c = k0
-            while c < k1:
-                # contiguous run of grid indices up to the periodic wrap
-                k = iz[c]
-                seg = min(k1 - c, nz - k)
-                for t in range(seg):
-                    e1, e2, e3 = ezm[c + t], ezd[c + t], ezdd[c + t]
-                    fx[i, j, k + t] += a0 * e1 + b0 * e2 + c0 * e3
-                    fy[i, j, k + t] += a1 * e1 + b1 * e2 + c1 * e3
-                    fz[i, j, k + t] += a2 * e1 + b2 * e2 + c2 * e3
-                c += seg
-
-
-@numba.njit(cache=True, parallel=True)
-def _spread_colored(order, starts, colors, pos, sig_m, sig_d, cut, force, gs, h, shape, f, use_f, use_g):
-    """Spread all particles; blocks of one colour run in parallel and never share grid points.
-
-    order: particle indices sorted by block; starts: (nblocks+1,) offsets into order;
-    colors: (4, nblocks/4) block ids of each colour.
-    """
-    fx, fy, fz = f[0], f[1], f[2]
-    for col in range(colors.shape[0]):
-        for bi in numba.prange(colors.shape[1]):
-            blk = colors[col, bi]
-            for q in range(starts[blk], starts[blk + 1]):
-                _spread_one(order[q], pos, sig_m, sig_d, cut, force, gs, h, shape, fx, fy, fz, use_f, use_g)
-
-
-@numba.njit(cache=True)
-def _spread_serial(pos, sig_m, sig_d, cut, force, gs, h, shape, f, use_f, use_g):
-    """Spread all particles one after the other."""
-    fx, fy, fz = f[0], f[1], f[2]
-    for p in range(pos.shape[0]):
-        _spread_one(p, pos, sig_m, sig_d, cut, force, gs, h, shape, fx, fy, fz, use_f, use_g)
-
-
-@numba.njit(cache=True, parallel=True, fastmath=True)
-def _filter(pos, sig_m, sig_d, cut, h, shape, u, want_strain, vel, amom):
-    """Filtered moments of the grid velocity u (3,nx,ny,nz), the adjoint of the spreading.
-
-    vel (N,3) gets V = sum_q w u Delta; amom (N,3,3) gets A_ij = sum_q w u_i (x_j - Y_j) Delta',
-    so that D_ij = int du_i/dx_j Delta' = A_ij / sigma'^2 (forcing.filter_points, by parts).
-    Along a z-row the sums over the z profiles ezm, ezd, ezd*dz are formed first, then weighted by
-    the row's in-plane factors.  Without want_strain, A_22 (needed by E only) is not accumulated.
-    """
-    nz = shape[2]
-    hx, hy, hz = h
-    wq = hx * hy * hz
-    ux, uy, uz = u[0], u[1], u[2]
-    for p in numba.prange(pos.shape[0]):
-        dx, dy, dz, exm, eym, ezm, exd, eyd, ezd, ezdd, ix, iy, iz, loz = _stencil(p, pos, sig_m, sig_d, cut, h, shape)
-        sm, sd = sig_m[p], sig_d[p]
-        cm = wq * (2.0 * math.pi * sm * sm) ** -1.5
-        cd = wq * (2.0 * math.pi * sd * sd) ** -1.5
-        rc2 = cut[p] * cut[p]
-        mz = dz.size
-        v0 = v1 = v2 = 0.0
-        a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
-        for a in range(dx.size):
-            for b in range(dy.size):
-                r2 = dx[a] * dx[a] + dy[b] * dy[b]
-                if r2 > rc2:
-                    continue
-                k0, k1 = _row_range(pos[p, 2], r2, rc2, hz, loz, mz)
-                i, j = ix[a], iy[b]
-                sm0 = sm1 = sm2 = sd0 = sd1 = sd2 = sz0 = sz1 = sz2 = 0.0
-                c = k0
-                while c < k1:
-                    k = iz[c]
-                    seg = min(k1 - c, nz - k)
-                    for t in range(seg):
-                        q0, q1, q2 = ux[i, j, k + t], uy[i, j, k + t], uz[i, j, k + t]
-                        e1, e2, e3 = ezm[c + t], ezd[c + t], ezdd[c + t]
-                        sm0 += q0 * e1
-                        sm1 += q1 * e1
-                        sm2 += q2 * e1
-                        sd0 += q0 * e2
-                        sd1 += q1 * e2
-                        sd2 += q2 * e2
-                        sz0 += q0 * e3
-                        sz1 += q1 * e3
-                        if want_strain:
-                            sz2 += q2 * e3
-                    c += seg
-                gm = cm * exm[a] * eym[b]
-                gd = cd * exd[a] * eyd[b]
-                gx, gy = gd * dx[a], gd * dy[b]
-                v0 += gm * sm0
-                v1 += gm * sm1
-                v2 += gm * sm2
-                a00 += gx * sd0
-                a01 += gy * sd0
-                a02 += gd * sz0
-                a10 += gx * sd1
-                a11 += gy * sd1
-                a12 += gd * sz1
-                a20 += gx * sd2
-                a21 += gy * sd2
-                a22 += gd * sz2
-        vel[p, 0], vel[p, 1], vel[p, 2] = v0, v1, v2
-        amom[p, 0, 0], amom[p, 0, 1], amom[p, 0, 2] = a00, a01, a02
-        amom[p, 1, 0], amom[p, 1, 1], amom[p, 1, 2] = a10, a11, a12
-        amom[p, 2, 0], amom[p, 2, 1], amom[p, 2, 2] = a20, a21, a22
-
-
-# ----------------------------------------------------------------------------------------------
-# Fourier-space Stokes solve
-# ----------------------------------------------------------------------------------------------
-
-
-@numba.njit(cache=True, parallel=True)
-def _project(fh, kx, ky, kz, inv_mu, keep_x, keep_y, keep_z):
-    """In place: f_hat (3,nx,ny,nzh) -> u_hat = (I - k k/k^2) f_hat / (mu k^2).
-
-    The k = 0 mode and the Nyquist planes (keep_* False) are set to zero; without the Nyquist
-    planes every retained mode has its partner -k, which keeps the operator real symmetric.
-    """
-    nx, ny, nzh = fh.shape[1], fh.shape[2], fh.shape[3]
-    for i in numba.prange(nx):
-        for j in range(ny):
-            for k in range(nzh):
-                k2 = kx[i] * kx[i] + ky[j] * ky[j] + kz[k] * kz[k]
-                if k2 == 0.0 or not (keep_x[i] and keep_y[j] and keep_z[k]):
-                    fh[0, i, j, k] = 0.0
-                    fh[1, i, j, k] = 0.0
-                    fh[2, i, j, k] = 0.0
-                    continue
-                a = fh[0, i, j, k]
-                b = fh[1, i, j, k]
-                c = fh[2, i, j, k]
-                kf = (kx[i] * a + ky[j] * b + kz[k] * c) / k2
-                s = inv_mu / k2
-                fh[0, i, j, k] = (a - kx[i] * kf) * s
-                fh[1, i, j, k] = (b - ky[j] * kf) * s
-                fh[2, i, j, k] = (c - kz[k] * kf) * s
-
-
-@numba.njit(cache=True, parallel=True)
-def _trig_interpolate(uh, kx, ky, kz, weight_z, points, norm, out):
-    """Trigonometric interpolant of the field with rfft coefficients uh (3,nx,ny,nzh) at points (M,3).
-
-    u(x) = norm * sum_k w_k Re(u_hat(k) e^{i k.x}), w_k = 2 for the half-spectrum modes that stand
-    for a conjugate pair, 1 otherwise (weight_z).  Exact at grid points; between them it is the
-    band-limited field the spectral solve represents.
-    """
-    nx, ny, nzh = uh.shape[1], uh.shape[2], uh.shape[3]
-    for m in numba.prange(points.shape[0]):
-        px = np.exp(1j * kx * points[m, 0])
-        py = np.exp(1j * ky * points[m, 1])
-        pz = np.exp(1j * kz * points[m, 2]) * weight_z
-        s0 = 0.0
-        s1 = 0.0
-        s2 = 0.0
-        for i in range(nx):
-            for j in range(ny):
-                pxy = px[i] * py[j]
-                for k in range(nzh):
-                    e = pxy * pz[k]
-                    s0 += (uh[0, i, j, k] * e).real
-                    s1 += (uh[1, i, j, k] * e).real
-                    s2 += (uh[2, i, j, k] * e).real
-        out[m, 0] = norm * s0
-        out[m, 1] = norm * s1
-        out[m, 2] = norm * s2
 
 
 # ----------------------------------------------------------------------------------------------
@@ -353,7 +86,7 @@ class SolveTimings:
 
 
 @dataclass
-class _Blocks:
+class SpreadingBlocks:
     """Particles sorted into (x, y) blocks for race-free parallel spreading."""
 
     order: np.ndarray
@@ -368,7 +101,7 @@ class SpectralBackend:
         size: (3,) box lengths Lx, Ly, Lz; the box is [0,Lx) x [0,Ly) x [0,Lz).
         viscosity: dynamic viscosity mu.
         grid: (nx, ny, nz) grid points.
-        truncation: envelope cutoff in monopole sigmas (``forcing.DEFAULT_TRUNCATION``).
+        truncation: envelope cutoff in monopole sigmas (``defaults.TRUNCATION``).
         workers: threads for the FFTs and the numba kernels (None: numba's default count).
 
     The grid, wavenumbers and buffers are built once; each :meth:`solve` spreads, transforms,
@@ -380,7 +113,7 @@ class SpectralBackend:
         size: ArrayLike,
         viscosity: float,
         grid: tuple[int, int, int],
-        truncation: float = forcing.DEFAULT_TRUNCATION,
+        truncation: float = defaults.TRUNCATION,
         workers: int | None = None,
     ) -> None:
         self.size = np.asarray(size, dtype=float).reshape(3)
@@ -417,7 +150,7 @@ class SpectralBackend:
         want_strain: bool = True,
     ) -> Moments:
         """Disturbance moments V (N,3), Omega (N,3), E (N,3,3) of the flow forced by F (N,3), G (N,3,3)."""
-        pos = self._wrap(positions)
+        pos = self.wrap_positions(positions)
         n = pos.shape[0]
         # Particles are visited in a space-filling-curve order: neighbours share grid cache lines,
         # 1.5-2x faster spreading/filtering for a large random suspension (measured at 128^3).
@@ -440,7 +173,7 @@ class SpectralBackend:
         t1 = time.perf_counter()
         fh = scipy.fft.rfftn(self._force_grid, axes=(1, 2, 3), workers=self.workers)
         t2 = time.perf_counter()
-        _project(fh, self._kx, self._ky, self._kz, 1.0 / self.viscosity, *self._keep)
+        spectral_kernels.project(fh, self._kx, self._ky, self._kz, 1.0 / self.viscosity, *self._keep)
         t3 = time.perf_counter()
         self._u_hat = fh
         self._u = scipy.fft.irfftn(fh, s=self.grid, axes=(1, 2, 3), workers=self.workers)
@@ -502,6 +235,11 @@ class SpectralBackend:
 
     # -- fields ------------------------------------------------------------------------------
 
+    @property
+    def force_density(self) -> np.ndarray:
+        """(3, nx, ny, nz) force density of the last spreading (eq 2-9), a view of the work grid."""
+        return self._force_grid
+
     def velocity_field(self) -> np.ndarray:
         """Disturbance velocity of the last solve on the grid, shape (3, nx, ny, nz)."""
         if self._u is None:
@@ -529,7 +267,8 @@ class SpectralBackend:
         if nz % 2 == 0:
             weight_z[-1] = 1.0
         out = np.empty_like(pts)
-        _trig_interpolate(self._u_hat, self._kx, self._ky, self._kz, weight_z.astype(complex), pts, 1.0 / np.prod(self.grid), out)
+        spectral_kernels.trig_interpolate(self._u_hat, self._kx, self._ky, self._kz, weight_z.astype(complex), pts,
+                                          1.0 / np.prod(self.grid), out)
         return out
 
     # -- building blocks (public for tests and benchmarks) -------------------------------------
@@ -559,12 +298,12 @@ class SpectralBackend:
         h = tuple(float(x) for x in self.spacing)
         if parallel is None:
             parallel = numba.get_num_threads() > 1
-        blocks = self._blocks(pos, float(env.cutoff.max())) if parallel else None
+        blocks = self.spreading_blocks(pos, float(env.cutoff.max())) if parallel else None
         args = (pos, env.sigma, env.sigma_dipole, env.cutoff, force, gs, h, self.grid, f, use_f, use_g)
         if blocks is None:
-            _spread_serial(*args)
+            spectral_kernels.spread_serial(*args)
         else:
-            _spread_colored(blocks.order, blocks.starts, blocks.colors, *args)
+            spectral_kernels.spread_colored(blocks.order, blocks.starts, blocks.colors, *args)
         return f
 
     def filter_grid(self, u: np.ndarray, pos: np.ndarray, env: Envelopes, want_strain: bool = True) -> Moments:
@@ -573,7 +312,7 @@ class SpectralBackend:
         vel = np.zeros((n, 3))
         amom = np.zeros((n, 3, 3))
         h = tuple(float(x) for x in self.spacing)
-        _filter(pos, env.sigma, env.sigma_dipole, env.cutoff, h, self.grid, u, want_strain, vel, amom)
+        spectral_kernels.filter(pos, env.sigma, env.sigma_dipole, env.cutoff, h, self.grid, u, want_strain, vel, amom)
         return _moments(vel, amom, env, want_strain)
 
     # -- helpers -----------------------------------------------------------------------------
@@ -587,11 +326,12 @@ class SpectralBackend:
                 key |= ((cells[:, axis] >> bit) & 1) << (3 * bit + axis)
         return np.argsort(key, kind="stable")
 
-    def _wrap(self, positions: np.ndarray) -> np.ndarray:
+    def wrap_positions(self, positions: np.ndarray) -> np.ndarray:
+        """Positions (N,3) wrapped into the box [0, L), as contiguous float64."""
         pos = np.asarray(positions, dtype=float).reshape(-1, 3)
         return np.ascontiguousarray(np.mod(pos, self.size))
 
-    def _blocks(self, pos: np.ndarray, cutoff: float) -> _Blocks | None:
+    def spreading_blocks(self, pos: np.ndarray, cutoff: float) -> SpreadingBlocks | None:
         """Colour (x, y) blocks at least 2 stencils wide; None when the box is too small for 2 x 2."""
         nb = []
         for axis in range(2):
@@ -609,7 +349,7 @@ class SpectralBackend:
         colour = (ids // nb[1]) % 2 * 2 + (ids % nb[1]) % 2
         # nb[0], nb[1] even: each colour holds the same number of blocks
         colors = np.stack([ids[colour == c] for c in range(4)]).astype(np.int64)
-        return _Blocks(order.astype(np.int64), starts.astype(np.int64), colors)
+        return SpreadingBlocks(order.astype(np.int64), starts.astype(np.int64), colors)
 
 
 def _moments(vel: np.ndarray, amom: np.ndarray, env: Envelopes, want_strain: bool) -> Moments:

@@ -16,6 +16,13 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 
+def have_pyvista() -> bool:
+    """Whether the optional flow pictures can be drawn (``pip install 'fcmfem[viz]'``)."""
+    import importlib.util
+
+    return importlib.util.find_spec("pyvista") is not None
+
+
 def _pyvista():
     # an off-screen OpenGL window needs no X server; choose it before VTK makes one
     os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkOSOpenGLRenderWindow")
@@ -92,15 +99,21 @@ def render_flow_slice(
     return Path(path)
 
 
-def render_scene_flow(scene, positions: np.ndarray, radii: np.ndarray, path, resolution: int = 64) -> Path:
-    """Solve a scene's FCM flow once at ``positions`` and render its mid-plane (z) to ``path``."""
+def render_scene_flow(scene, positions: np.ndarray, radii: np.ndarray, path, resolution: int = 64) -> Path | None:
+    """Solve a scene's FCM flow once at ``positions`` and render its mid-plane (z) to ``path``.
+
+    Without pyvista (an optional extra) nothing is drawn: a warning says so and None is returned.
+    """
+    if not have_pyvista():
+        log.warning("pyvista is not installed, so %s is not drawn: pip install 'fcmfem[viz]'", path)
+        return None
+    from .backends import make_backend
     from .mobility import ShearFlow, solve_mobility
-    from .run import make_backend
 
     backend = make_backend(scene)
-    solve_mobility(backend, positions, radii, background=ShearFlow(scene.shear_rate, scene.size[1] / 2),
-                   dipole=scene.model["dipole"])
-    return render_flow_slice(backend, scene.domain(), positions, radii, path, resolution=resolution)
+    domain = scene.domain()
+    solve_mobility(backend, positions, radii, background=ShearFlow.of_domain(domain), dipole=scene.model["dipole"])
+    return render_flow_slice(backend, domain, positions, radii, path, resolution=resolution)
 
 
 def _draw_slice(job: dict) -> None:
@@ -171,6 +184,22 @@ def plot_trajectories(xy: np.ndarray, path, labels=("x", "y"), every: int = 1) -
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return Path(path)
+
+
+def plot_paths(positions: np.ndarray, size, path, axes=(0, 1), periodic=(True, True), every: int = 1) -> Path:
+    """Paths of N particles in the plane of two ``axes`` from positions (T,N,3) over T samples.
+
+    Coordinates along a ``periodic`` axis of length size[axis] are unwrapped across the
+    periodic faces, so each path is continuous.
+    """
+    cols = []
+    for axis, wrap in zip(axes, periodic):
+        x = np.asarray(positions)[:, :, axis]
+        if wrap:
+            length = float(size[axis])
+            x = np.unwrap(x * (2 * np.pi / length), axis=0) * (length / (2 * np.pi))
+        cols.append(x)
+    return plot_trajectories(np.stack(cols, axis=-1), path, labels=tuple("xyz"[a] for a in axes), every=every)
 
 
 def plot_accuracy_cost(rows: list[dict], path, cost: str = "time_s", error: str = "error", label: str = "label") -> Path:

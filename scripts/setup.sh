@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Installs what fcmfem needs, skipping whatever is already there: Debian packages (the
-# FEniCSx stack comes from Debian, see DESIGN.md), then the virtual environment .venv made
+# FEniCSx stack comes from Debian: there is no DOLFINx on PyPI here), then the virtual environment .venv made
 # from Debian's /usr/bin/python3 with --system-site-packages, then the package itself.
 # Safe to repeat; a second call costs a few seconds.
 set -euo pipefail

@@ -1,12 +1,30 @@
+"""Shared test set-up: the repository on sys.path, a numba cache in .venv, and helpers that
+several test files use (``from conftest import Box, all_pairs``)."""
+
 import os
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".venv" / "numba-cache"))
+
+from fcmfem.particles import CouetteSlab, PeriodicBox, brute_force_pairs  # noqa: E402
+
+
+def Box(size, shear_rate=0.0, offset=0.0, walls=False):
+    """A ``particles`` domain: Couette slab (walls at y = 0, Ly) or Lees-Edwards periodic box."""
+    if walls:
+        return CouetteSlab(size, shear_rate)
+    return PeriodicBox(size, shear_rate, offset)
+
+
+def all_pairs(box, x, cutoff=np.inf):
+    """Every pair i < j with |d| < cutoff by brute force (independent of the cell list)."""
+    return brute_force_pairs(box, x, cutoff)
 
 
 @pytest.fixture

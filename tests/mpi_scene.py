@@ -14,7 +14,7 @@ import numpy as np
 from mpi4py import MPI
 
 from fcmfem import forcing
-from fcmfem.stokes import FEMBackend
+from fcmfem.fem import FEMBackend
 
 POSITIONS = np.array([[0.3, 2.0, 3.0], [4.0, 5.9, 1.0], [3.1, 3.3, 5.5]])
 RADII = np.array([1.0, 0.8, 0.9])

@@ -41,7 +41,7 @@ from fcmfem.mobility import ShearFlow, solve_mobility  # noqa: E402
 from fcmfem.particles import PeriodicBox  # noqa: E402
 from fcmfem.placement import random_positions  # noqa: E402
 from fcmfem.spectral import SpectralBackend  # noqa: E402
-from fcmfem.stokes import FEMBackend  # noqa: E402
+from fcmfem.fem import FEMBackend  # noqa: E402
 
 L = 2 * np.pi
 MU = 1.0

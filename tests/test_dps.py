@@ -12,7 +12,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from fcmfem import dps, dps_kernels, theory
-from fcmfem.particles import CouetteSlab, Particles, PeriodicBox, overlaps, random_positions, wall_violations
+from fcmfem.particles import CouetteSlab, Particles, PeriodicBox, overlaps, wall_violations
+from fcmfem.placement import random_positions
 
 
 def _drag_rhs(tau, gamma, yc):
@@ -33,12 +34,12 @@ def test_exact_flight_matches_drag_ode(tau):
         t = rng.uniform(0.05, 3.0)
         ref = solve_ivp(_drag_rhs(tau, gamma, yc), (0, t), s0, method="DOP853", rtol=1e-13, atol=1e-13).y[:, -1]
         inv_tau = 1.0 / tau
-        got = np.array(dps_kernels._flight(*s0, t, inv_tau, gamma, yc))
+        got = np.array(dps_kernels.flight(*s0, t, inv_tau, gamma, yc))
         # DOP853 at rtol 1e-13 over O(1) times is good to ~1e-11; the closed form to round-off
         np.testing.assert_allclose(got, ref, rtol=0, atol=1e-9)
     # tau = inf is plain free flight, exactly
     s0 = rng.normal(size=6)
-    got = np.array(dps_kernels._flight(*s0, 2.5, 0.0, gamma, yc))
+    got = np.array(dps_kernels.flight(*s0, 2.5, 0.0, gamma, yc))
     np.testing.assert_allclose(got, np.concatenate([s0[:3] + 2.5 * s0[3:], s0[3:]]), rtol=0, atol=1e-14)
 
 
@@ -419,16 +420,11 @@ def test_collision_through_the_lees_edwards_boundary_equals_one_inside():
 
 
 def test_demo_smoke_runs_and_checks_the_physics(tmp_path):
-    """demos/dps_shear.py --smoke: writes its summary and figure; its own assertion (T within 30%
-    of eq 3-35 in the ignited case) must hold."""
-    import importlib.util
-    from pathlib import Path
+    """fcmfem/demos/dps_shear.py --smoke: writes its summary and figure; its own assertion (T
+    within 30% of eq 3-35 in the ignited case) must hold."""
+    from fcmfem.demos import dps_shear
 
-    path = Path(__file__).resolve().parent.parent / "demos" / "dps_shear.py"
-    spec = importlib.util.spec_from_file_location("dps_shear_demo", path)
-    demo = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(demo)
-    summary = demo.run(tmp_path, smoke=True)
+    summary = dps_shear.run(tmp_path, smoke=True)
     assert (tmp_path / "results.json").is_file() and (tmp_path / "granular_temperature.png").is_file()
     assert {row["St"] for row in summary["table"]} == {1.0, 5.0}
 

@@ -9,7 +9,8 @@ import time
 import numpy as np
 
 from fcmfem.cli import main
-from fcmfem.dynamics import FCMModel, integrate, read_trajectory
+from fcmfem.dynamics import FCMModel, integrate
+from fcmfem.trajectory import read_trajectory
 from fcmfem.particles import PeriodicBox
 from fcmfem.spectral import SpectralBackend
 

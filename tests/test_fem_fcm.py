@@ -22,7 +22,7 @@ import fourier_fcm as ff  # noqa: E402
 
 from fcmfem import forcing  # noqa: E402
 from fcmfem.mobility import ShearFlow, solve_mobility  # noqa: E402
-from fcmfem.stokes import FEMBackend  # noqa: E402
+from fcmfem.fem import FEMBackend  # noqa: E402
 
 L = 2 * np.pi
 MU = 1.0

@@ -16,7 +16,7 @@ from dolfinx import fem  # noqa: E402
 
 from fcmfem import forcing  # noqa: E402
 from fcmfem.mobility import mobility_matrix  # noqa: E402
-from fcmfem.stokes import FEMBackend, wall_mass_fraction  # noqa: E402
+from fcmfem.fem import FEMBackend, wall_mass_fraction  # noqa: E402
 
 L = 2 * np.pi
 
@@ -74,7 +74,7 @@ def test_spreading_and_filtering_are_adjoint(periodic_iterative):
     s = rng.normal(size=(2, 3, 3))
     s = 0.5 * (s + np.swapaxes(s, 1, 2))
     s -= np.trace(s, axis1=1, axis2=2)[:, None, None] * np.eye(3) / 3
-    env, pairs = be._pairs(pos, radii)
+    env, pairs = be.pairs(pos, radii)
     b, _ = be.quad.spread(pairs, env, force, forcing.dipole_tensor(torque, s, 2), be.n_blocks)
     u = rng.normal(size=(be.n_blocks, 3))
     mom = be.quad.filter(pairs, env, u, want_strain=True)
@@ -88,7 +88,7 @@ def test_nullspace_and_zero_mean_gauge(periodic_iterative):
     be = periodic_iterative
     assert be.nullspace.test(be.A)
     be.solve(np.array([[1.0, 2.0, 3.0]]), np.array([1.0]), np.array([[1.0, -0.5, 0.2]]), None)
-    mean = [be._flux(be._local(be.uh), k) / be.volume for k in range(3)]
+    mean = [be.operator.flux(be.uh.x.array, k) / be.volume for k in range(3)]
     # gauge fixed by subtracting the computed mean: zero to rounding
     np.testing.assert_allclose(mean, 0.0, atol=1e-14)
     assert be.report()["residual"] < 1e-10
@@ -144,7 +144,7 @@ def test_couette_mobility_is_symmetric_under_zero_flux(couette_iterative):
 def test_couette_zero_flux_convention(couette_iterative):
     be = couette_iterative
     be.solve(np.array([[3.0, 2.0, 3.0]]), np.array([0.8]), np.array([[1.0, 0.0, 1.0]]), None)
-    flux = [be._flux(be._local(be.uh), k) for k in range(3)]
+    flux = [be.operator.flux(be.uh.x.array, k) for k in range(3)]
     # the multiplier solve makes the x and z fluxes vanish to rounding; the y flux of a
     # div-free field between walls is zero by the weak incompressibility against q = y
     np.testing.assert_allclose(flux, 0.0, atol=1e-9)

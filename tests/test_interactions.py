@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fcmfem.particles import CouetteSlab, PeriodicBox, brute_force_pairs
+from conftest import Box, all_pairs
 
 from fcmfem.interactions import (
     Lubrication,
@@ -23,23 +23,11 @@ from fcmfem.interactions import (
 )
 
 
-def Box(size, shear_rate=0.0, offset=0.0, walls=False):
-    """A ``particles`` domain: Couette slab (walls at y = 0, Ly) or Lees-Edwards periodic box."""
-    if walls:
-        return CouetteSlab(size, shear_rate)
-    return PeriodicBox(size, shear_rate, offset)
-
-
-def all_pairs(box, x, cutoff=np.inf):
-    """Every pair i < j with |d| < cutoff by brute force (independent of the cell list)."""
-    return brute_force_pairs(box, x, cutoff)
-
-
 # ------------------------------------------------------------------------- repulsion barrier
 
 
 def test_barrier_is_fref_at_contact_and_zero_at_range():
-    barrier = RepulsionBarrier(force=0.7, range=2.2)
+    barrier = RepulsionBarrier(force=0.7, range_radii=2.2)
     a = 0.35
     s = np.array([2 * a])
     # contact: w = 1 and r/s = 1 exactly, so |F| = F_ref to rounding
@@ -167,7 +155,7 @@ def test_fcm_polynomials_and_correction_sign():
 
 def test_bidisperse_squeeze_leading_order():
     # Reynolds film between unequal spheres: F = 6 pi mu (a1 a2/(a1+a2))^2 dU / h.
-    lub = Lubrication(range=2.2, viscosity=2.5, model="dipole", min_gap=1e-9)
+    lub = Lubrication(range_radii=2.2, viscosity=2.5, model="dipole", min_gap=1e-9)
     a1, a2 = 0.4, 1.0
     for h in (1e-5, 1e-6):
         d = np.array([[a1 + a2 + h, 0.0, 0.0]])
@@ -184,7 +172,7 @@ def test_lubrication_forces_action_reaction_and_lees_edwards_jump():
     gamma, L = 0.8, 6.0
     box = Box([L, L, L], shear_rate=gamma, offset=1.7)
     a = 0.5
-    lub = Lubrication(range=2.2, viscosity=1.3)
+    lub = Lubrication(range_radii=2.2, viscosity=1.3)
     # j sits just below the top boundary, i just above the bottom: their nearest images touch
     # across y = 0 with the image of j shifted by -offset in x
     xj = np.array([3.0, L - 0.45, 3.0])
@@ -230,7 +218,7 @@ def pair_model_mobility(d, a, mu, lub, gamma=0.0):
 @pytest.mark.parametrize("scheme", ["explicit", "implicit"])
 def test_isolated_pair_recovers_exact_resistance(scheme):
     mu, a = 1.7, 0.6
-    lub = Lubrication(range=2.2, viscosity=mu, model="dipole")
+    lub = Lubrication(range_radii=2.2, viscosity=mu, model="dipole")
     box = Box([50.0, 50.0, 50.0])
     n = np.array([1.0, 2.0, -0.5]) / np.linalg.norm([1.0, 2.0, -0.5])
     eps = 0.07
@@ -252,7 +240,7 @@ def test_isolated_pair_recovers_exact_resistance(scheme):
 
 def test_isolated_pair_in_shear_is_slowed_by_fcm_over_exact_resistance():
     mu, a, gamma = 1.0, 1.0, 2.0
-    lub = Lubrication(range=2.2, viscosity=mu, model="dipole")
+    lub = Lubrication(range_radii=2.2, viscosity=mu, model="dipole")
     box = Box([50.0, 50.0, 50.0], shear_rate=gamma)
     eps = 0.05
     n = np.array([1.0, -1.0, 0.0]) / np.sqrt(2)  # compressional axis
@@ -272,7 +260,7 @@ def test_isolated_pair_in_shear_is_slowed_by_fcm_over_exact_resistance():
 def test_implicit_scheme_solves_many_body_equation():
     rng = np.random.default_rng(7)
     n, a, mu = 4, 0.5, 1.0
-    lub = Lubrication(range=2.2, viscosity=mu)
+    lub = Lubrication(range_radii=2.2, viscosity=mu)
     box = Box([30.0, 30.0, 30.0])
     x = np.array([[5.0 + 1.05 * k, 5.0 + 0.02 * k, 5.0] for k in range(n)])  # a close chain
     q = rng.normal(size=(3 * n, 3 * n))
@@ -306,7 +294,7 @@ def test_lubricated_mobility_adapter_counts_solves():
     from fcmfem.interactions import lubricated_mobility
 
     mu, a = 1.0, 1.0
-    lub = Lubrication(range=2.2, viscosity=mu, model="dipole")
+    lub = Lubrication(range_radii=2.2, viscosity=mu, model="dipole")
     box = Box([50.0, 50.0, 50.0])
     d = np.array([2.1, 0.0, 0.0])
     fn, _ = pair_model_mobility(d, a, mu, lub)
@@ -326,7 +314,7 @@ def test_lubricated_mobility_adapter_counts_solves():
 
 
 def test_no_close_pair_costs_one_solve():
-    lub = Lubrication(range=2.2)
+    lub = Lubrication(range_radii=2.2)
     box = Box([20.0, 20.0, 20.0])
     x = np.array([[2.0, 2.0, 2.0], [8.0, 2.0, 2.0]])
     d = x[0] - x[1]

@@ -15,16 +15,14 @@ from fcmfem.particles import (
     CouetteSlab,
     Particles,
     PeriodicBox,
-    PlacementError,
     brute_force_pairs,
     make_domain,
     neighbour_pairs,
     overlaps,
     pair_cutoff_pairs,
-    random_positions,
-    species_radii,
     wall_violations,
 )
+from fcmfem.placement import PlacementError, random_positions, species_radii
 
 # Displacements of both searches use the same floating-point formula, so they agree to
 # rounding of O(box size) numbers; 1e-12 is a few hundred ulps of a box side of 10.

@@ -1,4 +1,4 @@
-"""Scene validation and the CLI's handling of bad input (CONTRACT.md: exit 2, one line each)."""
+"""Scene validation and the CLI's handling of bad input (docs/contract.md: exit 2, one line each)."""
 
 import subprocess
 import sys

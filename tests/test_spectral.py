@@ -105,7 +105,7 @@ def test_kernels_equal_forcing_definition(parallel, small_box):
     size = np.array([7.0, 6.0, 6.5]) if small_box else np.array([38.0, 22.0, 24.0])
     be = SpectralBackend(size, MU, (14, 12, 13) if small_box else (76, 44, 46), workers=2)  # dx = 0.5
     n = 16
-    pos = be._wrap(rng.uniform(-0.2, 1.2, (n, 3)) * size)  # some outside the box: wrapped
+    pos = be.wrap_positions(rng.uniform(-0.2, 1.2, (n, 3)) * size)  # some outside the box: wrapped
     radii = rng.choice([0.8, 1.1], n)  # bidisperse
     env = forcing.Envelopes.from_radii(radii)
     force = rng.normal(size=(n, 3))
@@ -113,7 +113,7 @@ def test_kernels_equal_forcing_definition(parallel, small_box):
     gs = -dipole / env.sigma_dipole[:, None, None] ** 2
     if parallel:  # the coloured path is exercised, with two blocks of one colour side by side
         # (block width 2 (ceil(cutoff/dx) + 1) + 1 = 19 points for the 6 sigma = 3.7 cutoff)
-        assert be._blocks(pos, env.cutoff.max()).colors.shape == (4, 2)
+        assert be.spreading_blocks(pos, env.cutoff.max()).colors.shape == (4, 2)
     grid = be.spread_to_grid(pos, env, force, gs, parallel=parallel).copy()
 
     d, part, q = pairs_within_cutoff(be, pos, env)
@@ -143,7 +143,7 @@ def test_solve_is_adjoint_of_itself():
     s = forcing.from_traceless5(rng.normal(size=(n, 5)))
     g = forcing.dipole_tensor(torque, s, n)
     m = be.solve(pos, radii, force, g)
-    f = be._force_grid
+    f = be.force_density
     work = np.sum(be.velocity_field() * f) * np.prod(be.spacing)
     moments = np.sum(force * m.velocity) + np.sum(torque * m.angular_velocity) - np.sum(s * m.strain)
     assert abs(work - moments) <= 1e-12 * abs(work)  # both sides are the same sums re-ordered

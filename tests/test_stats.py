@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from fcmfem.particles import CouetteSlab, PeriodicBox, brute_force_pairs
+from conftest import Box, all_pairs
 
 from fcmfem.interactions import RepulsionBarrier, repulsion_forces
 from fcmfem.stats import (
@@ -29,18 +29,6 @@ from fcmfem.stats import (
     velocity_fluctuations,
     velocity_pdf,
 )
-
-
-def Box(size, shear_rate=0.0, offset=0.0, walls=False):
-    """A ``particles`` domain: Couette slab (walls at y = 0, Ly) or Lees-Edwards periodic box."""
-    if walls:
-        return CouetteSlab(size, shear_rate)
-    return PeriodicBox(size, shear_rate, offset)
-
-
-def all_pairs(box, x, cutoff=np.inf):
-    """Every pair i < j with |d| < cutoff by brute force (independent of the cell list)."""
-    return brute_force_pairs(box, x, cutoff)
 
 
 def ou_process(rng, n_steps, n, dt, tau, sigma, dims=3):

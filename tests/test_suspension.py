@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from benchmarks.static_suspensions import scene_for
-from fcmfem.dynamics import run_fcm_static_samples
+from fcmfem.fcm_run import run_fcm_static_samples
 
 
 def static_stats(phi, count, samples):

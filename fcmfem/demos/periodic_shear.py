@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from fcmfem import viz
-from fcmfem.dynamics import read_trajectory
+from fcmfem.trajectory import read_trajectory
 from fcmfem.output import write_json_atomic
 from fcmfem.run import run_table
 
@@ -80,8 +80,7 @@ def run(out: Path, smoke: bool = False, overrides: list[str] = ()) -> dict:
 def figures(scene, results: dict, out: Path) -> None:
     traj = read_trajectory(out / "trajectory.xyz")
     # paths in the (y, z) plane, unwrapped across the periodic faces for readability
-    yz = np.unwrap(traj["positions"][:, :, 1:3] * (2 * np.pi / scene.size[1:3]), axis=0)
-    viz.plot_trajectories(yz * (scene.size[1:3] / (2 * np.pi)), out / "paths_yz.png", labels=("y", "z"))
+    viz.plot_paths(traj["positions"], scene.size, out / "paths_yz.png", axes=(1, 2))
 
     stats = results["statistics"]
     ts = stats.get("time_series", {})

@@ -1,7 +1,7 @@
 """Tetrahedral meshes of the fluid domain: structured boxes and gmsh files.
 
 Both kinds of domain are the box [0,Lx] x [0,Ly] x [0,Lz]; the periodic faces are tied by
-dolfinx_mpc constraints in ``stokes.py``, which match degrees of freedom geometrically, so a
+dolfinx_mpc constraints in ``constraints.py``, which match degrees of freedom geometrically, so a
 mesh must have matching nodes on opposite periodic faces (``create_box`` does by construction,
 ``meshes/couette_graded.py`` uses gmsh periodic surfaces).
 """

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from fcmfem import viz
-from fcmfem.dynamics import read_trajectory
+from fcmfem.trajectory import read_trajectory
 from fcmfem.run import run_table
 
 NAME = "couette"
@@ -67,10 +67,8 @@ def run(out: Path, smoke: bool = False, overrides: list[str] = ()) -> dict:
 
 def figures(scene, results: dict, out: Path) -> None:
     traj = read_trajectory(out / "trajectory.xyz")
-    # x is periodic: unwrap it so each path is continuous in the shear plane
-    x = np.unwrap(traj["positions"][:, :, 0] * (2 * np.pi / scene.size[0]), axis=0) * (scene.size[0] / (2 * np.pi))
-    xy = np.stack([x, traj["positions"][:, :, 1]], axis=-1)
-    viz.plot_trajectories(xy, out / "paths_xy.png", labels=("x", "y"))
+    # paths in the shear plane; x is periodic, y lies between the walls
+    viz.plot_paths(traj["positions"], scene.size, out / "paths_xy.png", axes=(0, 1), periodic=(True, False))
 
     pos, radii = np.asarray(results["positions"]), np.asarray(results["radii"])
     viz.render_scene_flow(scene, pos, radii, out / "flow_midplane.png", resolution=24 if scene.time["steps"] < 50 else 48)

@@ -23,8 +23,8 @@
 # (change any with `--set n=300`, `--set "stokes=[5.0, 10.0]"`)
 # warm up for max(5 St, 20) strain units and average over as many again.
 #
-#     /usr/bin/python3 demos/dps_shear.py --out out/dps-shear          # the study, ~10 minutes on one core
-#     /usr/bin/python3 demos/dps_shear.py --smoke --out out/dps-smoke  # seconds (CI)
+#     fcmfem demo dps-shear --out out/dps-shear                 # the study, ~10 minutes on one core
+#     python -m fcmfem.demos.dps_shear --smoke --out out/dps-smoke  # seconds (CI)
 #     fcmfem demo dps-shear [--smoke]
 #
 # It writes `results.json` (every case: T_ij, T, theory, collision frequency, stresses, D22, D33),
@@ -36,18 +36,16 @@ from __future__ import annotations
 import argparse
 import logging
 import math
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from fcmfem import dps, theory  # noqa: E402
-from fcmfem.output import jsonable, write_json_atomic  # noqa: E402
-from fcmfem.particles import Particles, PeriodicBox, random_positions  # noqa: E402
-from fcmfem.scene import SceneError  # noqa: E402
+from fcmfem import dps, theory
+from fcmfem.output import jsonable, write_json_atomic
+from fcmfem.particles import Particles, PeriodicBox
+from fcmfem.placement import random_positions
+from fcmfem.scene import SceneError
 
 NAME = "dps-shear"
 log = logging.getLogger(NAME)

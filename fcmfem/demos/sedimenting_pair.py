@@ -14,7 +14,7 @@
 # interaction is $V_{pair}/V_0 - 1 - 2c_L$, compared here with Rotne-Prager.
 #
 #     fcmfem demo sedimenting-pair            # separations 2.5a .. 8a, a few seconds
-#     python demos/sedimenting_pair.py --smoke
+#     python -m fcmfem.demos.sedimenting_pair --smoke
 
 from __future__ import annotations
 

@@ -16,7 +16,8 @@ an envelope near a face wraps through it (and envelopes wider than half the box 
 images).
 
 This module needs numpy, scipy and basix (for the reference element and quadrature rule); it
-works on plain arrays and never touches DOLFINx objects, which stay in ``stokes.py``.
+works on plain arrays and never touches DOLFINx objects, which stay in ``operator.py`` and
+``backend.py``.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ import basix
 import numpy as np
 from scipy.spatial import cKDTree
 
-from . import forcing
+from .. import forcing
 
 log = logging.getLogger(__name__)
 

@@ -1,0 +1,283 @@
+"""Scene runners of the FCM: one static solve, static samples, and dynamic runs with checkpoints.
+
+What runs is decided from the scene alone, and nothing more is modelled than the scene needs:
+no Stokes solve without forcing, no rigidity iteration without strain, no lubrication without
+close pairs (``needs_solve`` and ``mobility.solve_mobility``).
+
+A dynamic run writes, in its output folder, ``trajectory.xyz`` (``trajectory.py``),
+``checkpoint.npz`` and ``results.json`` every ``output.every`` steps, so a killed run loses at
+most that much and ``--resume`` continues the same trajectory.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import placement
+from .backends import make_backend, model_description
+from .dynamics import SCHEME_ORDER, Evaluation, FCMModel, TrajectoryState, advance
+from .mobility import ShearFlow, solve_mobility
+from .output import mpi_rank, progress, save_npz_atomic, write_json_atomic
+from .particles import Particles, overlaps
+from .results import run_results, run_timing
+from .scene import Scene
+from .stats import SuspensionStatistics, rotation_fluctuations, velocity_fluctuations
+from .trajectory import TrajectoryWriter
+
+log = logging.getLogger(__name__)
+
+
+def build_model(scene: Scene, state: Particles, backend=None) -> FCMModel:
+    """The FCMModel of a scene (its backend built unless given)."""
+    return FCMModel(
+        backend=backend if backend is not None else make_backend(scene),
+        domain=scene.domain(),
+        radii=state.radii,
+        viscosity=scene.viscosity,
+        force=scene.force,
+        torque=scene.torque,
+        dipole=scene.model["dipole"],
+        repulsion=scene.model.get("repulsion"),
+        lubrication=scene.model.get("lubrication"),
+        rigidity_rtol=scene.solver["rigidity_rtol"],
+        rigidity_maxiter=scene.solver["rigidity_maxiter"],
+    )
+
+
+# ----------------------------------------------------------------------------------------
+# One configuration (time.steps = 0)
+# ----------------------------------------------------------------------------------------
+def needs_solve(scene: Scene, state: Particles) -> bool:
+    """A Stokes solve is needed when something forces the fluid: forces, torques, or strain."""
+    if state.n == 0:
+        return False
+    forced = scene.force is not None and np.any(scene.force != 0)
+    torqued = scene.torque is not None and np.any(scene.torque != 0) and scene.model["dipole"] != "none"
+    strained = scene.shear_rate != 0 and scene.model["dipole"] == "stresslet"
+    repelled = scene.model.get("repulsion") is not None and state.n > 1
+    lubricated = scene.model.get("lubrication") is not None and state.n > 1 and scene.shear_rate != 0
+    return bool(forced or torqued or strained or repelled or lubricated)
+
+
+class NoFlow:
+    """Stand-in backend for scenes where nothing forces the fluid: never solves."""
+
+    def solve(self, *args, **kwargs):  # pragma: no cover - solve_mobility never calls it then
+        raise RuntimeError("no Stokes solve is needed for this scene")
+
+
+def run_fcm_static(scene: Scene, state: Particles, out: Path | None = None) -> dict:
+    """One mobility solve of the given configuration (``time.steps = 0``)."""
+    t0 = time.perf_counter()
+    backend = make_backend(scene) if needs_solve(scene, state) else None
+    setup_s = time.perf_counter() - t0
+    warnings: list[str] = []
+    t1 = time.perf_counter()
+    if backend is None:
+        result = solve_mobility(NoFlow(), state.positions, state.radii, None, None,
+                                ShearFlow.of_domain(scene.domain()), scene.model["dipole"])
+    else:
+        # the same model as a time step: external forces, repulsion, lubrication, rigidity
+        warnings += backend.warnings(state.positions, state.radii)
+        result = build_model(scene, state, backend).evaluate(state.positions).mobility
+    solve_s = time.perf_counter() - t1
+    solver = backend.report() if backend is not None else {"backend": "none", "reason": "nothing forces the fluid"}
+    solver.update({"stokes_solves": result.solves, "rigidity_iterations": result.iterations,
+                   "rigidity_residual": result.residual})
+    if backend is not None and scene.output["fields"] and out is not None:
+        solver["fields"] = str(write_fields(backend, Path(out)))
+    return run_results(state.positions, state.radii, model_description(scene), {},
+                       run_timing(setup_s, solve_s, 0, None), solver, warnings,
+                       result.velocity, result.angular_velocity, result.stresslet)
+
+
+def write_fields(backend, out: Path) -> Path:
+    """Disturbance velocity (and FE pressure) of the last solve: XDMF for FE, NPZ grid for spectral."""
+    out.mkdir(parents=True, exist_ok=True)
+    if hasattr(backend, "write_fields"):
+        path = out / "fields.xdmf"
+        backend.write_fields(path)
+        return path
+    path = out / "fields.npz"
+    if mpi_rank() == 0:
+        np.savez(path, points=backend.grid_points(), velocity=backend.velocity_field())
+    return path
+
+
+# ----------------------------------------------------------------------------------------
+# Statistics of a run
+# ----------------------------------------------------------------------------------------
+def new_statistics(scene: Scene, state: Particles, domain) -> SuspensionStatistics:
+    """The streaming statistics of a FCM run of this scene."""
+    return SuspensionStatistics(
+        volume=float(np.prod(scene.size)), viscosity=scene.viscosity, shear_rate=scene.shear_rate,
+        radii=state.radii, species=state.species, domain=domain,
+        max_lag=scene.output["max_lag"], msd_stride=scene.output["msd_stride"],
+    )
+
+
+def add_sample(stats: SuspensionStatistics, t: float, positions: np.ndarray, displacement: np.ndarray,
+               model: FCMModel, ev: Evaluation) -> None:
+    """Feed one configuration's motion, as fluctuations about the background (eq 2-32), to ``stats``."""
+    mob = ev.mobility
+    stats.add(
+        t=t,
+        positions=positions,
+        displacement=displacement,
+        velocity=velocity_fluctuations(model.domain, positions, mob.velocity),
+        angular_velocity=rotation_fluctuations(model.domain, mob.angular_velocity),
+        stresslet=mob.stresslet,
+        pair_dipole=ev.pair_dipole,
+        domain=model.domain,
+    )
+
+
+def record_overlaps(ts: TrajectoryState, model: FCMModel) -> None:
+    """Count a sample in which spheres overlap, and keep the deepest gap (in mean radii)."""
+    found = overlaps(model.domain, ts.positions, model.radii) if ts.positions.shape[0] > 1 else []
+    if found:
+        ts.overlap_samples += 1
+        ts.min_gap = min(ts.min_gap, min(2 * g / (model.radii[i] + model.radii[j]) for i, j, g in found))
+
+
+def overlap_warning(ts: TrajectoryState) -> list[str]:
+    if ts.overlap_samples == 0:
+        return []
+    return [f"{ts.overlap_samples} samples had overlapping spheres (deepest gap {ts.min_gap:.3f} mean radii): "
+            "strengthen model.repulsion or add lubrication, or lower time.dt"]
+
+
+# ----------------------------------------------------------------------------------------
+# Static mode: independent random configurations
+# ----------------------------------------------------------------------------------------
+def run_fcm_static_samples(scene: Scene, state: Particles) -> dict:
+    """Static mode: one mobility solve per independent random configuration (``time.samples``)."""
+    t0 = time.perf_counter()
+    model = build_model(scene, state)
+    setup_s = time.perf_counter() - t0
+    stats = new_statistics(scene, state, model.domain)
+    warnings = model.backend.warnings(state.positions, state.radii)
+    samples = scene.time["samples"]
+    positions = state.positions
+    ev = None
+    bar = progress(samples, 0, f"{scene.name} (static)") if samples > 5 else None
+    t1 = time.perf_counter()
+    for k in range(samples):
+        if k > 0:
+            seed = int(scene.random["seed"]) + k if scene.random else k
+            positions = placement.random_positions(model.domain, state.radii, seed=seed,
+                                                   min_gap=float((scene.random or {}).get("min_gap", 0.0)))
+        ev = model.evaluate(positions)
+        add_sample(stats, float(k), positions, np.zeros_like(positions), model, ev)
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    solve_s = time.perf_counter() - t1
+    res = stats.results()
+    # independent configurations have no time axis: diffusivities and time series do not apply
+    res["D22"] = res["D33"] = None
+    mob = ev.mobility
+    return run_results(positions, state.radii, {**model_description(scene), "mode": "static", "samples": samples},
+                       res, run_timing(setup_s, solve_s, 0, state.n * samples),
+                       {**model.backend.report(), **model.stats_counters}, warnings,
+                       mob.velocity, mob.angular_velocity, mob.stresslet)
+
+
+# ----------------------------------------------------------------------------------------
+# Dynamic mode: trajectories with checkpoints
+# ----------------------------------------------------------------------------------------
+def run_fcm_dynamics(scene: Scene, state: Particles, out: Path, resume: bool = False) -> dict:
+    """Integrate a FCM scene for ``time.steps`` steps (or sample it statically); write outputs.
+
+    Returns the results dict (docs/contract.md keys); ``out/results.json`` is rewritten at
+    every checkpoint, so it is current while the run goes on.
+    """
+    if scene.time["mode"] == "static":
+        return run_fcm_static_samples(scene, state)
+    out = Path(out)
+    root = mpi_rank() == 0
+    t_setup = time.perf_counter()
+    model = build_model(scene, state)
+    setup_s = time.perf_counter() - t_setup
+    dt, steps, every = scene.dt, scene.time["steps"], scene.output["every"]
+    order = SCHEME_ORDER[scene.time["scheme"]]
+    stats = new_statistics(scene, state, model.domain)
+    traj = TrajectoryWriter(out / "trajectory.xyz") if scene.output["trajectory"] else None
+    warnings = model.backend.warnings(state.positions, state.radii)
+    ckpt_path = out / "checkpoint.npz"
+    if resume:
+        traj_state, stats, solve_s_before = _resume(ckpt_path, state, model, traj)
+        log.info("resuming at step %d of %d", traj_state.step, steps)
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        if traj is not None and traj.path.exists():
+            traj.path.unlink()
+        traj_state = TrajectoryState(0, 0.0, state.positions.copy(), np.zeros_like(state.positions),
+                                     np.zeros((0, state.n, 3)), model.domain.offset)
+        solve_s_before = 0.0
+
+    def results(ev: Evaluation | None, solve_s: float) -> dict:
+        mob = ev.mobility if ev is not None else None
+        return run_results(
+            traj_state.positions, state.radii, model_description(scene), stats.results(),
+            run_timing(setup_s, solve_s, traj_state.step, state.n * traj_state.step),
+            {**model.backend.report(), **model.stats_counters}, warnings + overlap_warning(traj_state),
+            mob.velocity if mob else None, mob.angular_velocity if mob else None, mob.stresslet if mob else None,
+            time=traj_state.time, lees_edwards_offset=model.domain.offset,
+        )
+
+    def checkpoint(ev, solve_s):
+        if not root:
+            return
+        arrays = {f"trj_{k}": v for k, v in traj_state.arrays().items()}
+        arrays.update({f"sta_{k}": v for k, v in stats.arrays().items()})
+        arrays["traj_bytes"] = np.array(traj.size() if traj is not None else 0)
+        arrays["solve_s"] = np.array(solve_s)
+        save_npz_atomic(ckpt_path, arrays)
+        write_json_atomic(out / "results.json", results(ev, solve_s))
+
+    bar = progress(steps, traj_state.step, scene.name) if steps - traj_state.step > 50 else None
+    t0 = time.perf_counter()
+    ev = None
+    while traj_state.step <= steps:
+        ev = model.evaluate(traj_state.positions, traj_state.stresslet)
+        if traj_state.step % every == 0 and traj_state.sampled != traj_state.step:
+            record_overlaps(traj_state, model)
+            add_sample(stats, traj_state.time, traj_state.positions, traj_state.displacement, model, ev)
+            traj_state.sampled = traj_state.step
+            if traj is not None and root:
+                traj.append(traj_state.time, model.domain, state.species, traj_state.positions, state.radii,
+                            ev.mobility.velocity, ev.mobility.angular_velocity)
+        if traj_state.step == steps:
+            break
+        advance(model, traj_state, dt, order, ev)
+        if bar is not None:
+            bar.update(1)
+        if traj_state.step % every == 0 and traj_state.step < steps:
+            checkpoint(None, solve_s_before + time.perf_counter() - t0)
+    if bar is not None:
+        bar.close()
+    solve_s = solve_s_before + time.perf_counter() - t0
+    checkpoint(ev, solve_s)
+    return results(ev, solve_s)
+
+
+def _resume(ckpt_path: Path, state: Particles, model: FCMModel, traj: TrajectoryWriter | None):
+    """Trajectory state, statistics and solve seconds of a checkpoint; restores the LE offset."""
+    with np.load(ckpt_path) as data:
+        arrays = {k: data[k] for k in data.files}
+    traj_state = TrajectoryState.from_arrays({k[4:]: v for k, v in arrays.items() if k.startswith("trj_")})
+    if traj_state.positions.shape != state.positions.shape:
+        raise ValueError(f"checkpoint has {traj_state.positions.shape[0]} particles, scene {state.n}")
+    stats = SuspensionStatistics.from_arrays({k[4:]: v for k, v in arrays.items() if k.startswith("sta_")},
+                                             domain=model.domain)
+    if not model.domain.walls:
+        model.domain.offset = traj_state.offset
+    if traj is not None:
+        traj.truncate(int(arrays["traj_bytes"]))
+    return traj_state, stats, float(arrays["solve_s"])

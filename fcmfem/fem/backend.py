@@ -1,0 +1,335 @@
+"""Finite-element Stokes backend of the FCM: Taylor-Hood elements on a tetrahedral mesh.
+
+The disturbance flow u' of N Gaussian particles solves (thesis eqs 2-1, 2-2, 2-9)
+
+    -mu lap u' + grad p = f - <f>_conv,     div u' = 0,
+
+in the box [0,Lx]x[0,Ly]x[0,Lz] with Taylor-Hood P2-P1 (``degree`` = 2) or P3-P2 elements:
+
+* ``kind="periodic"``: triply periodic.  The mean force density is removed (the spectral
+  k = 0 mode) and the velocity is reported in the gauge of zero mean fluid velocity, the
+  spectral convention, so that FE and spectral mobilities are comparable.
+* ``kind="couette"``: walls at y = 0 and y = Ly with u' = 0, periodic in x and z.  The
+  background u_inf = shear_rate (y - Ly/2) e_x is added by ``mobility.ShearFlow``; it
+  satisfies the moving-wall conditions itself, so only the disturbance is solved here.
+
+The operator and its solver are built once (``operator.py``; periodicity by corner-safe
+dolfinx_mpc constraints, ``constraints.py``).  The forcing right-hand side is assembled by our
+own quadrature (``quadrature.py``) and reduced by hand (b <- K^T b); after the solve the slave
+values are back-substituted (u = K u_reduced).  Filtering at the same quadrature points is then
+the exact transpose of spreading, and the mobility matrix is symmetric.  Near a Couette wall
+the part of an envelope beyond the wall has no cells and is not spread (``warnings`` reports
+it).
+
+Net force in Couette cells (``net_force``): a net force along the walls in a cell periodic in
+x and z drives a channel flow whose size depends on Lx Lz.  Conventions:
+
+* ``"flux"`` (default): a uniform mean pressure gradient G, a Lagrange multiplier, keeps the
+  net flow rate through the cell zero, int u'_x = int u'_z = 0, the analogue of the periodic
+  zero-mean-velocity gauge; the mobility stays symmetric.  Implemented as
+  u' <- u' - sum_l G_l u_l with u_l the response to a unit uniform force density along
+  l in {x, z} (solved once at setup) and G from the 2x2 flux system.
+* ``"balanced"``: the mean force density is removed, f <- f - F_net/|Omega| (a pressure
+  gradient balancing the net force, the analogue of the spectral k = 0 removal); the walls
+  carry no net force; the mobility is *not* symmetric under this convention.
+* ``"walls"``: nothing is removed; the walls carry the net force and a mean channel flow
+  develops.
+In the periodic box the mean force is always removed (the problem has no solution otherwise).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from .. import defaults, forcing
+from . import diagnostics
+from .meshes import box_mesh, read_gmsh
+from .operator import SolveStats, StokesOperator, StokesSolver
+from .options import DEGREES, KINDS, LINEAR, NET_FORCE, NET_FORCE_TEXT
+from .quadrature import EnvelopeQuadrature, automatic_degree
+
+log = logging.getLogger(__name__)
+
+
+class FEMBackend:
+    """Taylor-Hood FE Stokes solver of the FCM disturbance flow (``mobility.StokesBackend``).
+
+    Args:
+        kind: "periodic" (triply periodic box) or "couette" (walls at y = 0, Ly).
+        size: (3,) box lengths (Lx, Ly, Lz).
+        viscosity: fluid viscosity mu.
+        cells: structured mesh cubes per axis (each split into 6 tetrahedra), unless ``mesh``.
+        mesh: path to a gmsh .msh file of the same box (e.g. from meshes/couette_graded.py).
+        degree: velocity degree (2: P2-P1, 3: P3-P2).
+        linear: "fieldsplit" (MINRES, block preconditioner) or "lu" (MUMPS, factorised once).
+        rtol: Krylov relative tolerance (fieldsplit).
+        petsc_options: extra PETSc options (no prefix) overriding the defaults.
+        truncation: envelope cutoff in units of sigma.
+        quadrature_degree: quadrature degree of the envelopes; None picks it from h / sigma'.
+        net_force: Couette convention for the net force along the walls (module docstring).
+        drop_zeros: drop the explicit zeros of the velocity block; False only to measure what
+            they cost (bench_fem_solver.py).
+        comm: MPI communicator.
+
+    The assembled operator and its solver are ``operator`` (``StokesOperator``) and ``solver``
+    (``StokesSolver``); ``uh``, ``ph`` hold the last solution, ``stats`` its ``SolveStats``,
+    ``solves`` and ``solve_seconds`` count the solves since set-up.
+    """
+
+    def __init__(
+        self,
+        kind: str,
+        size,
+        viscosity: float,
+        cells: tuple[int, int, int] = defaults.FEM_CELLS,
+        mesh: str | None = None,
+        degree: int = defaults.FEM_DEGREE,
+        linear: str = defaults.FEM_LINEAR,
+        rtol: float = defaults.FEM_RTOL,
+        petsc_options: dict | None = None,
+        truncation: float = defaults.TRUNCATION,
+        quadrature_degree: int | None = None,
+        net_force: str = "flux",
+        drop_zeros: bool = True,
+        comm: MPI.Comm = MPI.COMM_WORLD,
+    ):
+        if kind not in KINDS:
+            raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+        if linear not in LINEAR:
+            raise ValueError(f"linear must be one of {LINEAR}, got {linear!r}")
+        if net_force not in NET_FORCE:
+            raise ValueError(f"net_force must be one of {NET_FORCE}, got {net_force!r}")
+        if degree not in DEGREES:
+            raise NotImplementedError(f"Taylor-Hood velocity degree must be one of {DEGREES}, got {degree}")
+        t0 = time.perf_counter()
+        self.kind, self.linear, self.degree = kind, linear, degree
+        self.size = np.asarray(size, dtype=float).reshape(3)
+        self.viscosity = float(viscosity)
+        self.cells = tuple(int(c) for c in cells) if mesh is None else None
+        self.mesh_path = None if mesh is None else str(mesh)
+        self.rtol = float(rtol)
+        self.truncation = float(truncation)
+        self.quadrature_degree = quadrature_degree
+        self.net_force = "removed" if kind == "periodic" else net_force
+        self.comm = comm
+        self.periodic_axes = (0, 1, 2) if kind == "periodic" else (0, 2)
+        self.lengths = np.array([self.size[a] if a in self.periodic_axes else 0.0 for a in range(3)])
+
+        self.msh = box_mesh(comm, self.size, self.cells) if mesh is None else read_gmsh(mesh, comm)
+        self.operator = StokesOperator(self.msh, kind, self.size, self.viscosity, degree, linear,
+                                       drop_zeros=drop_zeros, comm=comm)
+        self.solver = StokesSolver(self.operator, self.rtol, petsc_options or {})
+        op = self.operator
+        self.V, self.Q, self.cv, self.cp = op.V, op.Q, op.cv, op.cp
+        self.dofs, self.volume, self.w_u_red = op.dofs, op.volume, op.w_u_red
+        self.uh, self.ph = self.solver.uh, self.solver.ph
+        self._build_quadrature()
+        self.stats = SolveStats()
+        self.solves = 0
+        self.solve_seconds = 0.0
+        self._pairs_key = None
+        self._last_quadrature_degree = None
+        if self.kind == "couette" and self.net_force == "flux":
+            self._build_flux_modes()
+        self.setup_seconds = time.perf_counter() - t0
+        log.info("FEM %s backend: %d dofs, setup %.2f s", kind, self.dofs, self.setup_seconds)
+
+    @property
+    def A(self):
+        """The assembled nest operator (None after ``close``)."""
+        return self.operator.A
+
+    @property
+    def nullspace(self):
+        """The PETSc nullspace of the fieldsplit solver (None for LU)."""
+        return self.solver.nullspace
+
+    # ------------------------------------------------------------------ setup
+    def _build_quadrature(self) -> None:
+        tdim = 3
+        n_owned = self.msh.topology.index_map(tdim).size_local
+        gdofs = self.msh.geometry.dofmap.array.reshape(-1, 4)[:n_owned]
+        vertices = self.msh.geometry.x[gdofs]
+        cell_dofs = self.V.dofmap.list.array.reshape(-1, self.V.dofmap.dof_layout.num_dofs)[:n_owned]
+        self.quad = EnvelopeQuadrature(vertices, cell_dofs, self.lengths, self.degree)
+        vm = self.operator.Vm.dofmap.index_map
+        self.n_blocks = vm.size_local + vm.num_ghosts
+
+    def _build_flux_modes(self) -> None:
+        """Responses u_l to a unit uniform force density along x and z, and their flux matrix."""
+        self._flux_axes = (0, 2)
+        self._flux_modes = []
+        for axis in self._flux_axes:
+            rhs = np.zeros_like(self.w_u_red)
+            rhs[:, axis] = self.w_u_red[:, axis]
+            self._solve(rhs.reshape(-1))
+            self._flux_modes.append((self.uh.x.array.copy(), self.ph.x.array.copy()))
+        m = np.array([[self.operator.flux(mode[0], k) for mode in self._flux_modes] for k in self._flux_axes])
+        self._flux_matrix = m
+        self.solves = 0
+        self.solve_seconds = 0.0
+
+    # ------------------------------------------------------------------ solves and gauge
+    def _solve(self, b_owned: np.ndarray, bp_owned: np.ndarray | None = None) -> None:
+        """``StokesSolver.solve`` of reduced owned right-hand sides, counted in stats and solves."""
+        self.stats = self.solver.solve(b_owned, bp_owned)
+        self.solves += 1
+        self.solve_seconds += self.stats.seconds
+
+    def _fix_gauge(self) -> None:
+        """Periodic: zero mean velocity and pressure.  Couette "flux": zero net flow rate."""
+        u, p = self.uh.x.array, self.ph.x.array
+        flux = self.operator.flux
+        if self.kind == "periodic":
+            mean = np.array([flux(u, k) for k in range(3)]) / self.volume
+            u.reshape(-1, 3)[:] -= mean
+            p -= self.comm.allreduce(float(p[: self.cp.n_owned] @ self.operator.w_p), op=MPI.SUM) / self.volume
+        elif self.net_force == "flux":
+            fl = np.array([flux(u, k) for k in self._flux_axes])
+            g = np.linalg.solve(self._flux_matrix, fl)
+            for gl, (ul, pl) in zip(g, self._flux_modes):
+                u -= gl * ul
+                p -= gl * pl
+
+    # ------------------------------------------------------------------ FCM interface
+    def pairs(self, positions: np.ndarray, radii: np.ndarray):
+        """Envelopes and quadrature pairs (``quadrature.PairSet``) of particles at positions (N,3).
+
+        Cached for the last (positions, radii); the quadrature degree is ``quadrature_degree``
+        or, if None, chosen from the longest edge of the touched cells (``automatic_degree``).
+        """
+        key = (positions.tobytes(), radii.tobytes())
+        if key != self._pairs_key:
+            env = forcing.Envelopes.from_radii(radii, self.truncation)
+            cand = self.quad.touched_cells(positions, env)
+            degree = self.quadrature_degree
+            if degree is None:
+                touched = np.unique(np.concatenate(cand)) if cand else np.zeros(0, dtype=np.int64)
+                h_loc = float(self.quad.max_edge[touched].max()) if touched.size else 0.0
+                h = self.comm.allreduce(h_loc, op=MPI.MAX)
+                degree = automatic_degree(h, float(env.sigma_dipole.min()), self.degree)
+            self._pairs_cache = (env, self.quad.pairs(positions, env, degree, cand))
+            self._pairs_key = key
+            self._last_quadrature_degree = degree
+        return self._pairs_cache
+
+    def solve(
+        self,
+        positions: np.ndarray,
+        radii: np.ndarray,
+        force: np.ndarray | None,
+        dipole: np.ndarray | None,
+        want_strain: bool = True,
+    ) -> forcing.Moments:
+        """Spread (F, G) of particles at ``positions`` (N,3), solve, filter the disturbance u'.
+
+        Returns V (N,3), Omega (N,3) and E (N,3,3) of u' (eqs 2-13, 2-14, 2-11), summed over
+        processes; the background flow is not included.
+        """
+        positions = np.asarray(positions, dtype=float).reshape(-1, 3)
+        n = positions.shape[0]
+        radii = np.broadcast_to(np.asarray(radii, dtype=float), (n,)).copy()
+        self._check_positions(positions)
+        env, pairs = self.pairs(positions, radii)
+        force = None if force is None else np.asarray(force, dtype=float).reshape(n, 3)
+        dipole = None if dipole is None else np.asarray(dipole, dtype=float).reshape(n, 3, 3)
+        b_blocks, total_local = self.quad.spread(pairs, env, force, dipole, self.n_blocks)
+        net = np.empty(3)
+        self.comm.Allreduce(total_local, net, op=MPI.SUM)
+        b = self.operator.reduced_rhs(b_blocks)
+        if self.net_force in ("removed", "balanced"):
+            b -= (self.w_u_red * (net / self.volume)).reshape(-1)
+        self._solve(b)
+        self._fix_gauge()
+        mom = self.quad.filter(pairs, env, self.uh.x.array.reshape(-1, 3), want_strain=True)
+        return self._allreduce_moments(mom, want_strain)
+
+    def _allreduce_moments(self, mom: forcing.Moments, want_strain: bool) -> forcing.Moments:
+        out = []
+        for arr in (mom.velocity, mom.angular_velocity, mom.strain):
+            tot = np.empty_like(arr)
+            self.comm.Allreduce(np.ascontiguousarray(arr), tot, op=MPI.SUM)
+            out.append(tot)
+        return forcing.Moments(out[0], out[1], out[2] if want_strain else None)
+
+    def _check_positions(self, positions: np.ndarray) -> None:
+        if self.kind == "couette" and np.any((positions[:, 1] < 0) | (positions[:, 1] > self.size[1])):
+            raise ValueError("a particle centre lies outside the Couette gap 0 <= y <= Ly")
+
+    def solve_moving_walls(self, shear_rate: float) -> None:
+        """Solve the particle-free total Couette flow with walls moving at -/+ shear_rate Ly/2.
+
+        The wall data are lifted by a field that is non-zero only on wall dofs, so the
+        interior linear profile u = shear_rate (y - Ly/2) e_x must come out of the solve (P2
+        contains it exactly).  The result becomes the last field (``sample_velocity``).
+        """
+        if self.kind != "couette":
+            raise ValueError("moving walls need kind='couette'")
+        lift, bu, bp = self.operator.moving_wall_rhs(shear_rate)
+        self._solve(bu, bp)
+        self.uh.x.array[:] += lift.x.array
+
+    # ------------------------------------------------------------------ diagnostics and output
+    def mesh_size(self) -> float:
+        """h: the longest cell edge of the mesh."""
+        return diagnostics.mesh_size(self.quad, self.comm)
+
+    def close(self) -> None:
+        """Destroy the PETSc solver and matrices now, on every process together.
+
+        PETSc destruction is collective; left to Python's garbage collector it may happen at
+        different points on different processes and mismatch their messages (seen as
+        MPI_ERR_TRUNCATE when a script builds several backends under mpirun).
+        """
+        for part in (getattr(self, "solver", None), getattr(self, "operator", None)):
+            if part is not None:
+                part.close()
+
+    def report(self) -> dict:
+        """Solver description for results.json."""
+        out = {
+            "backend": "fem",
+            "kind": self.kind,
+            "dofs": int(self.dofs),
+            "degree": self.degree,
+            "elements": f"P{self.degree}-P{self.degree - 1}",
+            "linear": self.linear,
+            "iterations": int(self.stats.iterations),
+            "residual": float(self.stats.residual),
+            "setup_s": float(self.setup_seconds),
+            "solve_s": float(self.stats.seconds),
+            "solves": int(self.solves),
+            "solve_s_total": float(self.solve_seconds),
+            "mesh_size": self.mesh_size(),
+            "quadrature_degree": self._last_quadrature_degree,
+            "net_force": self.net_force,
+            "net_force_convention": NET_FORCE_TEXT[self.net_force],
+            "processes": self.comm.size,
+        }
+        if self.cells is not None:
+            out["cells"] = list(self.cells)
+        else:
+            out["mesh"] = self.mesh_path
+        return out
+
+    def warnings(self, positions: np.ndarray, radii: np.ndarray) -> list[str]:
+        """Resolution and wall warnings for particles at positions (N,3) with radii (N,).
+
+        See ``diagnostics.envelope_warnings``: cells coarser than RESOLUTION_LIMIT sigma' near
+        a centre, and (Couette) envelopes more than WALL_MASS_LIMIT of whose mass a wall cuts.
+        """
+        wall_gap = float(self.size[1]) if self.kind == "couette" else None
+        return diagnostics.envelope_warnings(self.quad, self.comm, positions, radii, self.truncation, wall_gap)
+
+    def sample_velocity(self, points: np.ndarray) -> np.ndarray:
+        """Last computed velocity field at points (M,3): (M,3); NaN outside the mesh."""
+        return diagnostics.sample_velocity(self.quad, self.comm, self.uh.x.array.reshape(-1, 3), points)
+
+    def write_fields(self, path: str | Path) -> None:
+        """Write the last velocity and pressure (interpolated to P1) to an XDMF file for ParaView."""
+        diagnostics.write_fields(path, self.msh, self.comm, self.uh, self.ph)

@@ -1,0 +1,101 @@
+"""Diagnostics and output of the FE backend: resolution and wall warnings, field sampling, XDMF.
+
+Plain functions of the envelope quadrature (``quadrature.EnvelopeQuadrature``) and of the
+DOLFINx solution Functions; ``backend.FEMBackend`` calls them for its last solve.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import ufl
+from mpi4py import MPI
+from scipy.special import erf
+
+from dolfinx import fem, io
+
+from .. import forcing
+from .options import RESOLUTION_LIMIT, WALL_MASS_LIMIT
+from .quadrature import EnvelopeQuadrature
+
+
+def wall_mass_fraction(y: float, ly: float, sigma: float) -> float:
+    """Mass of a Gaussian of width sigma centred at height y that lies in 0 <= y <= ly."""
+    s = np.sqrt(2.0) * sigma
+    return float(0.5 * (erf((ly - y) / s) + erf(y / s)))
+
+
+def mesh_size(quad: EnvelopeQuadrature, comm: MPI.Comm) -> float:
+    """h: the longest cell edge of the mesh (over all processes)."""
+    h = float(quad.max_edge.max()) if quad.max_edge.size else 0.0
+    return comm.allreduce(h, op=MPI.MAX)
+
+
+def envelope_warnings(quad: EnvelopeQuadrature, comm: MPI.Comm, positions: np.ndarray, radii: np.ndarray,
+                      truncation: float, wall_gap: float | None = None) -> list[str]:
+    """Resolution and wall warnings for particles at positions (N,3) with radii (N,).
+
+    Resolution: the longest edge h of the cells within one sigma of a centre must not
+    exceed RESOLUTION_LIMIT * sigma' (see its comment for the measured error).  Walls at
+    y = 0 and y = ``wall_gap`` (Couette; None: no walls): the fraction of the monopole
+    envelope's mass inside the gap is reported when more than WALL_MASS_LIMIT of it lies
+    beyond a wall (that part is cut off, not spread).
+    """
+    positions = np.asarray(positions, dtype=float).reshape(-1, 3)
+    n = positions.shape[0]
+    radii = np.broadcast_to(np.asarray(radii, dtype=float), (n,))
+    env = forcing.Envelopes.from_radii(radii, truncation)
+    out = []
+    for i in range(n):
+        cells = quad.candidate_cells(positions[i], float(env.sigma[i]))
+        h_loc = float(quad.max_edge[cells].max()) if cells.size else 0.0
+        h = comm.allreduce(h_loc, op=MPI.MAX)
+        if h > RESOLUTION_LIMIT * env.sigma_dipole[i]:
+            out.append(f"particle {i}: mesh under-resolves the envelopes: local cell edge h = {h:.3g} > "
+                       f"{RESOLUTION_LIMIT} sigma' = {RESOLUTION_LIMIT * env.sigma_dipole[i]:.3g} "
+                       f"(sigma = {env.sigma[i]:.3g}, h/sigma = {h / env.sigma[i]:.2f})")
+    if wall_gap is not None:
+        for i in range(n):
+            inside = wall_mass_fraction(positions[i, 1], wall_gap, float(env.sigma[i]))
+            if 1.0 - inside > WALL_MASS_LIMIT:
+                inside_d = wall_mass_fraction(positions[i, 1], wall_gap, float(env.sigma_dipole[i]))
+                out.append(f"particle {i}: a wall cuts its envelope: {inside:.4f} of the monopole and "
+                           f"{inside_d:.4f} of the dipole envelope mass lie inside the fluid")
+    return out
+
+
+def sample_velocity(quad: EnvelopeQuadrature, comm: MPI.Comm, u_blocks: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Velocity with local dof values u_blocks (n_blocks,3) at points (M,3): (M,3); NaN outside the mesh.
+
+    Each point is evaluated on the process whose owned cells contain it; a point on a shared
+    face is averaged over the processes that find it.
+    """
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    cell, xi = quad.locate(points)
+    found = cell >= 0
+    val = np.zeros((points.shape[0], 3))
+    if np.any(found):
+        val[found] = quad.evaluate_at(cell[found], xi[found], u_blocks)
+    count = found.astype(float)
+    tot, cnt = np.empty_like(val), np.empty_like(count)
+    comm.Allreduce(val, tot, op=MPI.SUM)
+    comm.Allreduce(count, cnt, op=MPI.SUM)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return tot / cnt[:, None]
+
+
+def write_fields(path: str | Path, msh, comm: MPI.Comm, uh: fem.Function, ph: fem.Function) -> None:
+    """Write velocity uh and pressure ph on msh (both interpolated to P1) to an XDMF file for ParaView."""
+    path = Path(path)
+    v1 = fem.FunctionSpace(msh, ufl.VectorElement("Lagrange", msh.ufl_cell(), 1))
+    u1 = fem.Function(v1, name="velocity")
+    u1.interpolate(uh)
+    # XDMF wants the mesh's degree, P1 (for P2-P1 the pressure's interpolation is a copy)
+    q1 = fem.FunctionSpace(msh, ufl.FiniteElement("Lagrange", msh.ufl_cell(), 1))
+    p = fem.Function(q1, name="pressure")
+    p.interpolate(ph)
+    with io.XDMFFile(comm, str(path), "w") as xdmf:
+        xdmf.write_mesh(msh)
+        xdmf.write_function(u1)
+        xdmf.write_function(p)
