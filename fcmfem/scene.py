@@ -200,13 +200,10 @@ def _geometry_problems(domain, pos: np.ndarray, radii: np.ndarray) -> list[str]:
     y = pos[:, 1]
     for i, _ in wall_violations(domain, pos, radii)[:10]:
         problems.append(
-                f"particles.positions[{i}]: sphere of radius {radii[i]:g} at y = {y[i]:g} crosses a wall "
-                f"(needs {radii[i]:g} <= y <= {size[1] - radii[i]:g})"
-            )
-    n = pos.shape[0]
-    if n > 1:
-        from .particles import overlaps
-
+            f"particles.positions[{i}]: sphere of radius {radii[i]:g} at y = {y[i]:g} crosses a wall "
+            f"(needs {radii[i]:g} <= y <= {size[1] - radii[i]:g})"
+        )
+    if pos.shape[0] > 1:
         found = overlaps(domain, pos, radii)
         for i, j, gap in found[:10]:
             problems.append(
