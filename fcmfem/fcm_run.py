@@ -232,6 +232,8 @@ def run_fcm_dynamics(scene: Scene, state: Particles, out: Path, resume: bool = F
         )
 
     def checkpoint(ev, solve_s):
+        # built on every rank: a backend's report may involve collectives
+        current = results(ev, solve_s)
         if not root:
             return
         arrays = {f"trj_{k}": v for k, v in traj_state.arrays().items()}
@@ -239,7 +241,7 @@ def run_fcm_dynamics(scene: Scene, state: Particles, out: Path, resume: bool = F
         arrays["traj_bytes"] = np.array(traj.size() if traj is not None else 0)
         arrays["solve_s"] = np.array(solve_s)
         save_npz_atomic(ckpt_path, arrays)
-        write_json_atomic(out / "results.json", results(ev, solve_s))
+        write_json_atomic(out / "results.json", current)
 
     bar = progress(steps, traj_state.step, scene.name) if steps - traj_state.step > 50 else None
     t0 = time.perf_counter()

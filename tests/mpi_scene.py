@@ -32,10 +32,20 @@ def scene(kind: str, linear: str = "fieldsplit", comm=MPI.COMM_WORLD) -> dict:
             "iterations": be.stats.iterations}
 
 
+def divergent_inputs(comm=MPI.COMM_WORLD) -> dict:
+    """The scene with rank 1's positions moved by 1e-12: rank 0's inputs decide, nothing hangs."""
+    be = FEMBackend("couette", [6.3, 6.3, 6.3], 1.0, cells=(6, 6, 6), rtol=1e-11, comm=comm)
+    be.solve(POSITIONS, RADII, FORCE, None)  # caches the quadrature of these positions
+    moved = POSITIONS + (1e-12 if comm.rank == 1 else 0.0)
+    m = be.solve(moved, RADII, FORCE, None)
+    return {"velocity": m.velocity.tolist(), "solves": be.solves}
+
+
 def main(path: str) -> None:
     out = {"processes": MPI.COMM_WORLD.size}
     for kind, linear in CASES:
         out[f"{kind}-{linear}"] = scene(kind, linear)
+    out["divergent"] = divergent_inputs()
     if MPI.COMM_WORLD.rank == 0:
         with open(path, "w") as f:
             json.dump(out, f)

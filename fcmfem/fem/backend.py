@@ -129,6 +129,8 @@ class FEMBackend:
         self.dofs, self.volume, self.w_u_red = op.dofs, op.volume, op.w_u_red
         self.uh, self.ph = self.solver.uh, self.solver.ph
         self._build_quadrature()
+        # collective, so computed once here: report() must be callable from one rank alone
+        self._mesh_size = diagnostics.mesh_size(self.quad, self.comm)
         self.stats = SolveStats()
         self.solves = 0
         self.solve_seconds = 0.0
@@ -204,7 +206,8 @@ class FEMBackend:
         or, if None, chosen from the longest edge of the touched cells (``automatic_degree``).
         """
         key = (positions.tobytes(), radii.tobytes())
-        if key != self._pairs_key:
+        # the rebuild leads to a collective (the cell size), so every rank must take it together
+        if self.comm.allreduce(key != self._pairs_key, op=MPI.LOR):
             env = forcing.Envelopes.from_radii(radii, self.truncation)
             cand = self.quad.touched_cells(positions, env)
             degree = self.quadrature_degree
@@ -234,10 +237,11 @@ class FEMBackend:
         positions = np.asarray(positions, dtype=float).reshape(-1, 3)
         n = positions.shape[0]
         radii = np.broadcast_to(np.asarray(radii, dtype=float), (n,)).copy()
-        self._check_positions(positions)
-        env, pairs = self.pairs(positions, radii)
         force = None if force is None else np.asarray(force, dtype=float).reshape(n, 3)
         dipole = None if dipole is None else np.asarray(dipole, dtype=float).reshape(n, 3, 3)
+        positions, radii, force, dipole = self._same_on_every_rank(positions, radii, force, dipole)
+        self._check_positions(positions)
+        env, pairs = self.pairs(positions, radii)
         b_blocks, total_local = self.quad.spread(pairs, env, force, dipole, self.n_blocks)
         net = np.empty(3)
         self.comm.Allreduce(total_local, net, op=MPI.SUM)
@@ -248,6 +252,23 @@ class FEMBackend:
         self._fix_gauge()
         mom = self.quad.filter(pairs, env, self.uh.x.array.reshape(-1, 3), want_strain=True)
         return self._allreduce_moments(mom, want_strain)
+
+    def _same_on_every_rank(self, *arrays):
+        """Rank 0's copies of the solve's inputs (arrays or None) on every rank.
+
+        Each rank integrates the same trajectory redundantly; should rounding ever set them
+        apart, spreading with different inputs would give wrong sums and could split the ranks'
+        collectives.  Broadcasting the few N x 3 inputs costs microseconds.
+        """
+        if self.comm.size == 1:
+            return arrays
+        out = []
+        for a in arrays:
+            if a is not None:
+                a = np.array(a, dtype=float)  # a copy: the caller's arrays stay its own
+                self.comm.Bcast(a, root=0)
+            out.append(a)
+        return tuple(out)
 
     def _allreduce_moments(self, mom: forcing.Moments, want_strain: bool) -> forcing.Moments:
         out = []
@@ -276,8 +297,8 @@ class FEMBackend:
 
     # ------------------------------------------------------------------ diagnostics and output
     def mesh_size(self) -> float:
-        """h: the longest cell edge of the mesh."""
-        return diagnostics.mesh_size(self.quad, self.comm)
+        """h: the longest cell edge of the mesh (over all processes)."""
+        return self._mesh_size
 
     def close(self) -> None:
         """Destroy the PETSc solver and matrices now, on every process together.
