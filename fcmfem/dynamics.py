@@ -38,6 +38,8 @@ AB_COEFFICIENTS = {
     4: np.array([55.0, -59.0, 37.0, -9.0]) / 24.0,
 }
 SCHEME_ORDER = {"euler": 1, "ab2": 2, "ab4": 4}
+#: Polynomial extrapolation to the next step from the last k values, newest first.
+EXTRAPOLATION = {1: np.array([1.0]), 2: np.array([2.0, -1.0])}
 
 
 @dataclass
@@ -79,6 +81,7 @@ class FCMModel:
     dipole: str = "stresslet"
     repulsion: dict | None = None
     lubrication: dict | None = None
+    final_field: bool = False  # leave the backend's field the total flow (fields, pictures)
     rigidity_rtol: float = defaults.RIGIDITY_RTOL
     rigidity_maxiter: int = defaults.RIGIDITY_MAXITER
     stats_counters: dict = field(default_factory=lambda: {"solves": 0, "rigidity_iterations": 0})
@@ -105,6 +108,7 @@ class FCMModel:
             return solve_mobility(
                 self.backend, positions, self.radii, f, t, self.background, self.dipole,
                 rtol=self.rigidity_rtol, maxiter=self.rigidity_maxiter, initial_stresslet=guess,
+                final_field=self.final_field,
             )
 
         if self.lubrication is not None and n > 1:
@@ -135,7 +139,9 @@ class TrajectoryState:
         history: (k,N,3) velocities of the last k steps, newest first, expressed at the
             particles' current images (k <= 4).
         offset: Lees-Edwards offset of the domain.
-        stresslet: (N,3,3) last stresslets (warm start of the rigidity iteration).
+        stresslet: (N,3,3) last stresslets.
+        stresslet_history: (k,N,3,3) stresslets of the last k <= 2 steps, newest first; their
+            linear extrapolation (``stresslet_guess``) starts the next rigidity iteration.
     """
 
     step: int
@@ -149,10 +155,28 @@ class TrajectoryState:
     jump: np.ndarray | None = None  # (N,3) velocity jumps accumulated over LE crossings
     overlap_samples: int = 0  # samples in which some pair overlapped
     min_gap: float = np.inf  # deepest overlap seen, in units of the pair's mean radius
+    stresslet_history: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.jump is None:
             self.jump = np.zeros_like(self.positions)
+        if self.stresslet_history is None:
+            self.stresslet_history = np.zeros((0,) + self.positions.shape[:1] + (3, 3))
+
+    @property
+    def stresslet_guess(self) -> np.ndarray | None:
+        """Stresslets (N,3,3) at the next step, extrapolated from the last ones (constant step).
+
+        Through 1 or 2 points: S0, or 2 S0 - S1.  Linear, not higher: on FE meshes the
+        stresslets carry a discretisation jitter of ~0.3% as particles cross cells, which a
+        quadratic amplifies (measured on the 40-sphere Couette cell of
+        benchmarks/bench_fem_dynamics.py: guess errors 0.9% constant, 0.3-0.4% linear,
+        0.2-0.6% quadratic), and the rigidity iteration then needs 2-3 CG steps instead of 4.
+        """
+        h = self.stresslet_history
+        if h.shape[0] == 0:
+            return self.stresslet
+        return np.tensordot(EXTRAPOLATION[h.shape[0]], h, axes=1)
 
     def arrays(self) -> dict[str, np.ndarray]:
         out = {
@@ -163,6 +187,7 @@ class TrajectoryState:
         }
         if self.stresslet is not None:
             out["stresslet"] = self.stresslet
+        out["stresslet_history"] = self.stresslet_history
         return out
 
     @classmethod
@@ -174,6 +199,7 @@ class TrajectoryState:
             jump=np.array(a["jump"]) if "jump" in a else None,
             overlap_samples=int(a.get("overlap_samples", 0)), min_gap=float(a.get("min_gap", np.inf)),
             stresslet=np.array(a["stresslet"]) if "stresslet" in a else None,
+            stresslet_history=np.array(a["stresslet_history"]) if "stresslet_history" in a else None,
         )
 
 
@@ -227,6 +253,7 @@ def advance(model: FCMModel, state: TrajectoryState, dt: float, order: int, ev: 
     state.jump = state.jump + jump
     state.offset = model.domain.offset
     state.stresslet = ev.mobility.stresslet
+    state.stresslet_history = np.concatenate([state.stresslet[None], state.stresslet_history])[:2]
     state.step += 1
     state.time += dt
 
@@ -245,6 +272,6 @@ def integrate(model: FCMModel, positions: np.ndarray, dt: float, steps: int, ord
                                 np.zeros_like(positions, dtype=float), np.zeros((0,) + np.shape(positions)),
                                 model.domain.offset)
     for _ in range(steps):
-        ev = model.evaluate(state.positions, state.stresslet)
+        ev = model.evaluate(state.positions, state.stresslet_guess)
         advance(model, state, dt, order, ev)
     return state

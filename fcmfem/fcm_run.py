@@ -83,7 +83,9 @@ def run_fcm_static(scene: Scene, state: Particles, out: Path | None = None) -> d
     else:
         # the same model as a time step: external forces, repulsion, lubrication, rigidity
         warnings += backend.warnings(state.positions, state.radii)
-        result = build_model(scene, state, backend).evaluate(state.positions).mobility
+        model = build_model(scene, state, backend)
+        model.final_field = bool(scene.output["fields"])
+        result = model.evaluate(state.positions).mobility
     solve_s = time.perf_counter() - t1
     solver = backend.report() if backend is not None else {"backend": "none", "reason": "nothing forces the fluid"}
     solver.update({"stokes_solves": result.solves, "rigidity_iterations": result.iterations,
@@ -247,7 +249,7 @@ def run_fcm_dynamics(scene: Scene, state: Particles, out: Path, resume: bool = F
     t0 = time.perf_counter()
     ev = None
     while traj_state.step <= steps:
-        ev = model.evaluate(traj_state.positions, traj_state.stresslet)
+        ev = model.evaluate(traj_state.positions, traj_state.stresslet_guess)
         if traj_state.step % every == 0 and traj_state.sampled != traj_state.step:
             record_overlaps(traj_state, model)
             add_sample(stats, traj_state.time, traj_state.positions, traj_state.displacement, model, ev)

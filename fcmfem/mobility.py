@@ -46,7 +46,11 @@ class StokesBackend(Protocol):
         force: np.ndarray | None,
         dipole: np.ndarray | None,
         want_strain: bool = True,
-    ) -> Moments: ...
+        rtol: float | None = None,
+    ) -> Moments:
+        """Disturbance moments; ``rtol`` is the relative accuracy this solve needs (an iterative
+        backend may stop there, never below its own tolerance), None the backend's own."""
+        ...
 
     def report(self) -> dict:
         """Solver description for results.json: backend, size, dofs, iterations, residual."""
@@ -119,6 +123,7 @@ def solve_mobility(
     rtol: float = defaults.RIGIDITY_RTOL,
     maxiter: int = defaults.RIGIDITY_MAXITER,
     initial_stresslet: np.ndarray | None = None,
+    final_field: bool = False,
 ) -> MobilityResult:
     """Solve the FCM mobility problem for N particles.
 
@@ -131,12 +136,19 @@ def solve_mobility(
         background: the imposed shear; None for a quiescent fluid.
         dipole: "none" (monopoles only), "torque" (monopoles and torques) or "stresslet"
             (and the rigidity iteration of eq 2-11).
-        rtol: relative tolerance of the rigidity condition, |E| <= rtol |E_0|.
+        rtol: the rigidity condition is met when the RMS filtered strain of the particles is
+            below rtol times the scene's strain scale (``strain_scale``).
         maxiter: maximum CG iterations.
-        initial_stresslet: (N,3,3) starting guess (e.g. the previous time step's).
+        initial_stresslet: (N,3,3) starting guess (e.g. extrapolated from earlier time steps).
+        final_field: leave the backend's last field the total disturbance (one more solve),
+            for pictures and field output; otherwise the motion is assembled from the
+            iteration's own solves.
 
     Only what the scene needs is computed: no Stokes solve when nothing forces the fluid,
-    no iteration when no particle feels a strain.
+    no iteration when no particle feels a strain.  The forces, torques and starting stresslets
+    are spread together in the first solve, whose strain is the CG's first residual; each CG
+    product is one solve, and since the motion is linear in the stresslets the products' own
+    moments add up to the answer (without ``final_field``, no solve after the iteration).
     """
     if dipole not in DIPOLE_MODELS:
         raise ValueError(f"dipole must be one of {DIPOLE_MODELS}, got {dipole!r}")
@@ -148,46 +160,64 @@ def solve_mobility(
 
     force = _nonzero_or_none(force, (n, 3))
     torque = _nonzero_or_none(torque, (n, 3)) if dipole != "none" else None
-    stresslet = np.zeros((n, 3, 3))
     want_rigid = dipole == "stresslet"
+    c0 = to_traceless5(initial_stresslet) if want_rigid and initial_stresslet is not None else None
+    if c0 is not None and not np.any(c0):
+        c0 = None
+    g0 = _dipoles(torque, c0, n)
 
     solves = 0
-    g0 = dipole_tensor(torque, None, n) if torque is not None else None
     if force is not None or g0 is not None:
-        m0 = backend.solve(positions, radii, force, g0, want_strain=want_rigid)
+        m = backend.solve(positions, radii, force, g0, want_strain=want_rigid)
         solves += 1
     else:
-        m0 = Moments(np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3, 3)))
+        m = Moments(np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3, 3)))
 
+    c = np.zeros((n, 5)) if c0 is None else c0
     iterations, residual = 0, 0.0
     if want_rigid:
-        e0 = bg.strain + m0.strain
-        rhs = to_traceless5(e0)
-        # a strain below rtol of the scene's own strain scale (shear rate, or velocity over
-        # radius) is round-off, e.g. the self-strain of an isolated sphere: nothing to iterate
-        scale = max(abs(background.rate), float(np.max(np.abs(m0.velocity)) / np.min(radii)) if n else 0.0)
-        if np.linalg.norm(rhs) > rtol * scale * np.sqrt(n):
-            c0 = None if initial_stresslet is None else to_traceless5(initial_stresslet)
-            c, iterations, residual, nsolve = _rigidity_cg(backend, positions, radii, rhs, c0, rtol, maxiter)
-            solves += nsolve
-            stresslet = from_traceless5(c)
-            ms = backend.solve(positions, radii, None, stresslet, want_strain=True)
+        scale = strain_scale(background.rate, bg.velocity + m.velocity, bg.angular_velocity + m.angular_velocity,
+                             radii)
+        c, m, iterations, residual, nsolve = _rigidity_cg(backend, positions, radii, bg, m, c, rtol, scale, maxiter)
+        solves += nsolve
+        if iterations >= maxiter:
+            log.warning("rigidity iteration reached maxiter=%d, residual %.2e", maxiter, residual)
+        if final_field and nsolve:
+            m = backend.solve(positions, radii, force, _dipoles(torque, c, n), want_strain=True)
             solves += 1
-            m0 = m0 + ms
-            if iterations >= maxiter:
-                log.warning("rigidity iteration reached maxiter=%d, residual %.2e", maxiter, residual)
-
-    strain = bg.strain + (m0.strain if m0.strain is not None else 0.0)
-    total = Moments(bg.velocity + m0.velocity, bg.angular_velocity + m0.angular_velocity, strain)
+    stresslet = from_traceless5(c) if want_rigid else np.zeros((n, 3, 3))
+    strain = bg.strain + (m.strain if m.strain is not None else 0.0)
     return MobilityResult(
-        velocity=total.velocity,
-        angular_velocity=total.angular_velocity,
+        velocity=bg.velocity + m.velocity,
+        angular_velocity=bg.angular_velocity + m.angular_velocity,
         stresslet=stresslet,
-        strain=total.strain,
+        strain=strain,
         solves=solves,
         iterations=iterations,
         residual=float(residual),
     )
+
+
+def strain_scale(rate: float, velocity: np.ndarray, angular_velocity: np.ndarray, radii: np.ndarray) -> float:
+    """RMS strain norm the rigidity tolerance is relative to: s sqrt(N/2) in the traceless basis.
+
+    s is the largest rate of the scene: the imposed shear rate, particle speeds over radius,
+    rotation rates.  For a shear flow alone this is exactly the norm of the imposed strain
+    (each particle's E_xy = E_yx = rate/2 has norm rate/sqrt(2)), so ``rtol`` reads as
+    "residual strain over imposed strain"; without shear, V/a and Omega set the scale.
+    """
+    n = radii.size
+    if n == 0:
+        return 0.0
+    s = max(abs(float(rate)), float(np.max(np.abs(velocity)) / np.min(radii)), float(np.max(np.abs(angular_velocity))))
+    return s * np.sqrt(0.5 * n)
+
+
+def _dipoles(torque: np.ndarray | None, c: np.ndarray | None, n: int) -> np.ndarray | None:
+    """G = S(c) + (1/2) eps.T (N,3,3), or None when both parts are absent."""
+    if torque is None and c is None:
+        return None
+    return dipole_tensor(torque, None if c is None else from_traceless5(c), n)
 
 
 def _nonzero_or_none(a: np.ndarray | None, shape: tuple[int, ...]) -> np.ndarray | None:
@@ -197,33 +227,52 @@ def _nonzero_or_none(a: np.ndarray | None, shape: tuple[int, ...]) -> np.ndarray
     return a if np.any(a != 0.0) else None
 
 
-def _rigidity_cg(backend, positions, radii, rhs, c0, rtol, maxiter):
-    """CG on A c = rhs with A c = -to5(E[S(c)]), rhs = to5(E_0) (N,5). Returns c, its, res, solves."""
+def _add_scaled(m: Moments, alpha: float, dm: Moments) -> Moments:
+    """m + alpha dm, moment by moment."""
+    return Moments(m.velocity + alpha * dm.velocity, m.angular_velocity + alpha * dm.angular_velocity,
+                   m.strain + alpha * dm.strain)
+
+
+#: Share of the rigidity tolerance one inexact CG product may cost, and the loosest accuracy
+#: a product is solved to.
+INNER_SHARE = 0.1
+INNER_MAX_RTOL = 1e-2
+
+
+def _rigidity_cg(backend, positions, radii, bg: Moments, m: Moments, c: np.ndarray, rtol: float, scale: float,
+                 maxiter: int):
+    """CG on A c = to5(E_bg + E_0), A c = -to5(E[S(c)]), started at c with moments m of its flow.
+
+    ``m`` are the disturbance moments of the forces, torques and stresslets S(c) together, so
+    the first residual is r = to5(E_bg + E[m]) at no extra solve.  Each product A p is one
+    solve, whose moments are added to m with the step length: at the end m is the motion of
+    the final stresslets.  Stops when |r| <= rtol * scale.  Returns c (N,5), m, iterations,
+    |r| / scale and the number of solves.
+    """
     solves = 0
-
-    def apply(c):
-        nonlocal solves
-        m = backend.solve(positions, radii, None, from_traceless5(c), want_strain=True)
-        solves += 1
-        return -to_traceless5(m.strain)
-
-    bnorm = np.linalg.norm(rhs)
-    c = np.zeros_like(rhs) if c0 is None else c0.copy()
-    r = rhs - apply(c) if c0 is not None else rhs.copy()
+    r = to_traceless5(bg.strain + m.strain)
     p = r.copy()
     rr = float(np.vdot(r, r))
     it = 0
-    while np.sqrt(rr) > rtol * bnorm and it < maxiter:
-        ap = apply(p)
+    while np.sqrt(rr) > rtol * scale and it < maxiter:
+        # inexact products (Bouras & Fraysse 2005): an error e|A p| in a product shifts the
+        # residual by about e|r|, so the accuracy may relax as |r| falls, keeping each
+        # product's share of the final residual at INNER_SHARE of the tolerance
+        inner = min(INNER_MAX_RTOL, INNER_SHARE * rtol * scale / np.sqrt(rr))
+        mp = backend.solve(positions, radii, None, from_traceless5(p), want_strain=True, rtol=inner)
+        solves += 1
+        ap = -to_traceless5(mp.strain)
         alpha = rr / float(np.vdot(p, ap))
-        c += alpha * p
-        r -= alpha * ap
+        c = c + alpha * p
+        m = _add_scaled(m, alpha, mp)
+        r = r - alpha * ap
         rr_new = float(np.vdot(r, r))
         p = r + (rr_new / rr) * p
         rr = rr_new
         it += 1
-    log.debug("rigidity CG: %d iterations, residual %.2e", it, np.sqrt(rr) / bnorm)
-    return c, it, np.sqrt(rr) / bnorm, solves
+    residual = np.sqrt(rr) / scale if scale > 0 else 0.0
+    log.debug("rigidity CG: %d iterations, relative residual %.2e", it, residual)
+    return c, m, it, residual, solves
 
 
 def mobility_matrix(backend: StokesBackend, positions: np.ndarray, radii: np.ndarray) -> np.ndarray:

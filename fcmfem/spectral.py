@@ -148,8 +148,13 @@ class SpectralBackend:
         force: np.ndarray | None,
         dipole: np.ndarray | None,
         want_strain: bool = True,
+        rtol: float | None = None,
     ) -> Moments:
-        """Disturbance moments V (N,3), Omega (N,3), E (N,3,3) of the flow forced by F (N,3), G (N,3,3)."""
+        """Disturbance moments V (N,3), Omega (N,3), E (N,3,3) of the flow forced by F (N,3), G (N,3,3).
+
+        The FFT solve is exact to round-off, so an accuracy ``rtol`` the caller would accept is
+        not needed here.
+        """
         pos = self.wrap_positions(positions)
         n = pos.shape[0]
         # Particles are visited in a space-filling-curve order: neighbours share grid cache lines,

@@ -112,7 +112,8 @@ def render_scene_flow(scene, positions: np.ndarray, radii: np.ndarray, path, res
 
     backend = make_backend(scene)
     domain = scene.domain()
-    solve_mobility(backend, positions, radii, background=ShearFlow.of_domain(domain), dipole=scene.model["dipole"])
+    solve_mobility(backend, positions, radii, background=ShearFlow.of_domain(domain), dipole=scene.model["dipole"],
+                   final_field=True)
     return render_flow_slice(backend, domain, positions, radii, path, resolution=resolution)
 
 

@@ -84,6 +84,39 @@ def test_spreading_and_filtering_are_adjoint(periodic_iterative):
     assert lhs == pytest.approx(rhs, rel=1e-11)
 
 
+def test_dof_stencil_is_the_quadrature_collapsed(periodic_iterative):
+    """Spreading and filtering through the per-configuration sparse matrices (what every solve
+    uses) give the point-by-point quadrature's numbers: the same sums in another order, so
+    they agree to rounding (1e-13 of the largest entry)."""
+    be = periodic_iterative
+    rng = np.random.default_rng(4)
+    pos = np.array([[0.2, 3.0, 3.1], [4.0, 6.1, 2.0], [3.0, 3.2, 0.1]])  # envelopes cross faces
+    radii = np.array([1.0, 0.8, 1.1])
+    force = rng.normal(size=(3, 3))
+    dipole = rng.normal(size=(3, 3, 3))
+    env, pairs = be.pairs(pos, radii)
+    st = be.quad.stencil(pairs, 3, be.n_blocks)
+    b_ref, total_ref = be.quad.spread(pairs, env, force, dipole, be.n_blocks)
+    b, total = be.quad.spread_stencil(st, force, dipole)
+    np.testing.assert_allclose(b, b_ref, rtol=0, atol=1e-13 * np.abs(b_ref).max())
+    np.testing.assert_allclose(total, total_ref, rtol=0, atol=1e-13 * np.abs(total_ref).max())
+    u = rng.normal(size=(be.n_blocks, 3))
+    ref = be.quad.filter(pairs, env, u, want_strain=True)
+    got = be.quad.filter_stencil(st, u, want_strain=True)
+    for g, r in ((got.velocity, ref.velocity), (got.angular_velocity, ref.angular_velocity), (got.strain, ref.strain)):
+        np.testing.assert_allclose(g, r, rtol=0, atol=1e-13 * np.abs(r).max())
+    # a dof holds entries for the few particles whose envelopes reach it, not one per point
+    assert st.entries < pairs.point.size
+    # the solves' own stencil, built in one fused pass without the pairs: the same sums
+    fused = be.stencil(pos, radii)
+    for a, r in zip((fused.mono, *fused.grad), (st.mono, *st.grad)):
+        assert (a != r).nnz == 0 or abs(a - r).max() <= 1e-13 * abs(r).max()
+    np.testing.assert_allclose(fused.mono_total, st.mono_total, rtol=1e-13)
+    # the gradient totals cancel to ~1e-6 from terms whose absolute sum is int |grad Delta'| ~ 1/sigma'
+    # ~ 2: summation rounding leaves ~1e-13 of that
+    np.testing.assert_allclose(fused.grad_total, st.grad_total, rtol=0, atol=1e-12)
+
+
 def test_nullspace_and_zero_mean_gauge(periodic_iterative):
     be = periodic_iterative
     assert be.nullspace.test(be.A)

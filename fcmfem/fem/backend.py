@@ -41,19 +41,37 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from mpi4py import MPI
 
 from .. import defaults, forcing
-from . import diagnostics
+from . import diagnostics, quadrature
 from .meshes import box_mesh, read_gmsh
 from .operator import SolveStats, StokesOperator, StokesSolver
 from .options import DEGREES, KINDS, LINEAR, NET_FORCE, NET_FORCE_TEXT
 from .quadrature import EnvelopeQuadrature, automatic_degree
 
 log = logging.getLogger(__name__)
+
+
+@dataclass
+class WorkLog:
+    """Where a backend's time went since set-up (benchmarks/bench_fem_dynamics.py prints it).
+
+    quadrature_s: building the envelope quadrature and its stencils, ``configurations`` times;
+    spread_s, filter_s: the right-hand sides and the moments; the solves themselves are
+    ``FEMBackend.solve_seconds`` over ``FEMBackend.solves``, with ``iterations`` Krylov
+    iterations in all.
+    """
+
+    configurations: int = 0
+    quadrature_s: float = 0.0
+    spread_s: float = 0.0
+    filter_s: float = 0.0
+    iterations: int = 0
 
 
 class FEMBackend:
@@ -134,6 +152,7 @@ class FEMBackend:
         self.stats = SolveStats()
         self.solves = 0
         self.solve_seconds = 0.0
+        self.work = WorkLog()
         self._pairs_key = None
         self._last_quadrature_degree = None
         if self.kind == "couette" and self.net_force == "flux":
@@ -177,9 +196,9 @@ class FEMBackend:
         self.solve_seconds = 0.0
 
     # ------------------------------------------------------------------ solves and gauge
-    def _solve(self, b_owned: np.ndarray, bp_owned: np.ndarray | None = None) -> None:
+    def _solve(self, b_owned: np.ndarray, bp_owned: np.ndarray | None = None, rtol: float | None = None) -> None:
         """``StokesSolver.solve`` of reduced owned right-hand sides, counted in stats and solves."""
-        self.stats = self.solver.solve(b_owned, bp_owned)
+        self.stats = self.solver.solve(b_owned, bp_owned, None if rtol is None else max(rtol, self.rtol))
         self.solves += 1
         self.solve_seconds += self.stats.seconds
 
@@ -202,24 +221,41 @@ class FEMBackend:
     def pairs(self, positions: np.ndarray, radii: np.ndarray):
         """Envelopes and quadrature pairs (``quadrature.PairSet``) of particles at positions (N,3).
 
-        Cached for the last (positions, radii); the quadrature degree is ``quadrature_degree``
-        or, if None, chosen from the longest edge of the touched cells (``automatic_degree``).
+        The point-by-point reference route of spreading and filtering (tests compare the
+        solves' stencils with it); built on every call.
+        """
+        env = forcing.Envelopes.from_radii(radii, self.truncation)
+        cand = self.quad.touched_cells(positions, env)
+        return env, self.quad.pairs(positions, env, self._quadrature_degree(cand, env), cand)
+
+    def _quadrature_degree(self, cand: list[np.ndarray], env: forcing.Envelopes) -> int:
+        """``quadrature_degree``, or one chosen from the longest edge of the touched cells (collective)."""
+        if self.quadrature_degree is not None:
+            return self.quadrature_degree
+        touched = np.unique(np.concatenate(cand)) if cand else np.zeros(0, dtype=np.int64)
+        h_loc = float(self.quad.max_edge[touched].max()) if touched.size else 0.0
+        h = self.comm.allreduce(h_loc, op=MPI.MAX)
+        return automatic_degree(h, float(env.sigma_dipole.min()), self.degree)
+
+    def stencil(self, positions: np.ndarray, radii: np.ndarray) -> quadrature.DofStencil:
+        """The sparse spreading/filtering matrices of particles at positions (N,3) (``DofStencil``).
+
+        Cached for the last (positions, radii): every solve of a configuration (forces, the
+        rigidity iteration's products) reuses them.
         """
         key = (positions.tobytes(), radii.tobytes())
         # the rebuild leads to a collective (the cell size), so every rank must take it together
         if self.comm.allreduce(key != self._pairs_key, op=MPI.LOR):
+            t0 = time.perf_counter()
             env = forcing.Envelopes.from_radii(radii, self.truncation)
             cand = self.quad.touched_cells(positions, env)
-            degree = self.quadrature_degree
-            if degree is None:
-                touched = np.unique(np.concatenate(cand)) if cand else np.zeros(0, dtype=np.int64)
-                h_loc = float(self.quad.max_edge[touched].max()) if touched.size else 0.0
-                h = self.comm.allreduce(h_loc, op=MPI.MAX)
-                degree = automatic_degree(h, float(env.sigma_dipole.min()), self.degree)
-            self._pairs_cache = (env, self.quad.pairs(positions, env, degree, cand))
+            degree = self._quadrature_degree(cand, env)
+            self._stencil = self.quad.fused_stencil(positions, env, degree, cand, self.n_blocks)
             self._pairs_key = key
             self._last_quadrature_degree = degree
-        return self._pairs_cache
+            self.work.quadrature_s += time.perf_counter() - t0
+            self.work.configurations += 1
+        return self._stencil
 
     def solve(
         self,
@@ -228,11 +264,14 @@ class FEMBackend:
         force: np.ndarray | None,
         dipole: np.ndarray | None,
         want_strain: bool = True,
+        rtol: float | None = None,
     ) -> forcing.Moments:
         """Spread (F, G) of particles at ``positions`` (N,3), solve, filter the disturbance u'.
 
         Returns V (N,3), Omega (N,3) and E (N,3,3) of u' (eqs 2-13, 2-14, 2-11), summed over
-        processes; the background flow is not included.
+        processes; the background flow is not included.  ``rtol``: the relative accuracy the
+        caller needs of this solve; MINRES stops at the larger of it and the backend's own
+        tolerance (a factorisation is exact either way).
         """
         positions = np.asarray(positions, dtype=float).reshape(-1, 3)
         n = positions.shape[0]
@@ -241,17 +280,24 @@ class FEMBackend:
         dipole = None if dipole is None else np.asarray(dipole, dtype=float).reshape(n, 3, 3)
         positions, radii, force, dipole = self._same_on_every_rank(positions, radii, force, dipole)
         self._check_positions(positions)
-        env, pairs = self.pairs(positions, radii)
-        b_blocks, total_local = self.quad.spread(pairs, env, force, dipole, self.n_blocks)
+        stencil = self.stencil(positions, radii)
+        t0 = time.perf_counter()
+        b_blocks, total_local = self.quad.spread_stencil(stencil, force, dipole)
         net = np.empty(3)
         self.comm.Allreduce(total_local, net, op=MPI.SUM)
         b = self.operator.reduced_rhs(b_blocks)
         if self.net_force in ("removed", "balanced"):
             b -= (self.w_u_red * (net / self.volume)).reshape(-1)
-        self._solve(b)
+        t1 = time.perf_counter()
+        self._solve(b, rtol=rtol)
         self._fix_gauge()
-        mom = self.quad.filter(pairs, env, self.uh.x.array.reshape(-1, 3), want_strain=True)
-        return self._allreduce_moments(mom, want_strain)
+        t2 = time.perf_counter()
+        mom = self.quad.filter_stencil(stencil, self.uh.x.array.reshape(-1, 3), want_strain=True)
+        out = self._allreduce_moments(mom, want_strain)
+        self.work.spread_s += t1 - t0
+        self.work.filter_s += time.perf_counter() - t2
+        self.work.iterations += self.stats.iterations
+        return out
 
     def _same_on_every_rank(self, *arrays):
         """Rank 0's copies of the solve's inputs (arrays or None) on every rank.

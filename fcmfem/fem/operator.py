@@ -408,10 +408,12 @@ class StokesSolver:
             log.warning("the Stokes nullspace does not annihilate the assembled operator")
         op.A.setNullSpace(self.nullspace)
 
-    def solve(self, b_owned: np.ndarray, bp_owned: np.ndarray | None = None) -> SolveStats:
+    def solve(self, b_owned: np.ndarray, bp_owned: np.ndarray | None = None,
+              rtol: float | None = None) -> SolveStats:
         """Solve with reduced right-hand sides (owned entries, K^T applied) for u and p (default 0).
 
-        The solution, slaves back-substituted, is left in ``uh`` and ``ph``.
+        The solution, slaves back-substituted, is left in ``uh`` and ``ph``.  ``rtol``: the
+        Krylov tolerance of this solve only (None: the solver's own).
         """
         op = self.op
         t0 = time.perf_counter()
@@ -424,7 +426,13 @@ class StokesSolver:
         self._b_mono.array[nu:] = bp
         if self.nullspace is not None:
             self.nullspace.remove(self._b_mono)
-        self.ksp.solve(self._b_mono, self._x_mono)
+        if rtol is not None and self.linear != "lu":
+            default = self.ksp.getTolerances()
+            self.ksp.setTolerances(rtol=rtol)
+            self.ksp.solve(self._b_mono, self._x_mono)
+            self.ksp.setTolerances(*default)
+        else:
+            self.ksp.solve(self._b_mono, self._x_mono)
         self.uh.vector.array[:nu] = self._x_mono.array[:nu]
         self.ph.vector.array[:] = self._x_mono.array[nu:]
         residual = self.true_residual()

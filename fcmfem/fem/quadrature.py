@@ -28,9 +28,11 @@ from dataclasses import dataclass
 
 import basix
 import numpy as np
+import scipy.sparse
 from scipy.spatial import cKDTree
 
 from .. import forcing
+from .stencil_kernels import slot_stencils
 
 log = logging.getLogger(__name__)
 
@@ -104,6 +106,9 @@ class PairSet:
         point_weight: (U*Q,) weight of every point of the touched cells.
         kernels: Delta and grad Delta' at each pair (``forcing.envelope_kernels``), evaluated
             once and reused by every spreading and filtering with these pairs.
+        slot: (P,) the (particle, cell) slot of each pair; a particle's candidate cells each
+            have one slot, images of a point share their point's slot.
+        slot_cell: (K,) index into ``cells`` of each slot; slot_particle: (K,) its particle.
     """
 
     rule: ReferenceRule
@@ -114,6 +119,41 @@ class PairSet:
     weight: np.ndarray
     point_weight: np.ndarray
     kernels: tuple[np.ndarray, np.ndarray]
+    slot: np.ndarray
+    slot_cell: np.ndarray
+    slot_particle: np.ndarray
+
+
+@dataclass
+class DofStencil:
+    """Spreading and filtering of one configuration as sparse matrices on the velocity blocks.
+
+    Spreading (eq 2-9) and filtering (eqs 2-11, 2-13, 2-14) are linear in the particle moments
+    and in the velocity dofs, so the quadrature sums over points collapse, once per
+    configuration, into (N, ndofs) matrices:
+
+        mono[n, i]    = sum_q w_q Delta_n(x_q) phi_i(x_q),
+        grad[j][n, i] = sum_q w_q d_j Delta'_n(x_q) phi_i(x_q),
+
+    and every solve of the configuration then costs sparse products over the dofs the
+    envelopes touch, not over their quadrature points.  Filtering is the transpose of
+    spreading by construction (the mobility matrix stays symmetric).
+
+    Attributes:
+        mono: (N, ndofs) CSR; grad: three (N, ndofs) CSR, one per derivative direction j.
+        mono_total: (N,) sum_q w_q Delta_n; grad_total: (N,3) sum_q w_q grad Delta'_n
+            (this process's points), which give the discrete net force.
+    """
+
+    mono: object
+    grad: tuple
+    mono_total: np.ndarray
+    grad_total: np.ndarray
+
+    @property
+    def entries(self) -> int:
+        """Stored (particle, dof) entries per matrix."""
+        return int(self.mono.nnz)
 
 
 class EnvelopeQuadrature:
@@ -233,29 +273,116 @@ class EnvelopeQuadrature:
         pts = self.physical_points(cells, rule)  # (U,Q,3)
         weights = (self.volume[cells][:, None] * rule.weights[None, :]).reshape(-1)
         per = self.lengths > 0
-        point_l, part_l, d_l = [], [], []
+        point_l, part_l, d_l, slot_l = [], [], [], []
+        slot_particle = np.repeat(np.arange(len(cand), dtype=np.int64), [c.size for c in cand])
         start = 0
         for n, c in enumerate(cand):
             local = inverse[start:start + c.size]
-            start += c.size
             if c.size == 0:
                 continue
             d0 = pts[local] - positions[n]  # (c,Q,3)
             d0[..., per] -= self.lengths[per] * np.round(d0[..., per] / self.lengths[per])
-            pid = (local[:, None] * nq + np.arange(nq)[None, :]).reshape(-1)
-            pid, d = self.images(pid, d0.reshape(-1, 3), float(env.cutoff[n]))
+            # ids slot * Q + q: the images of a point keep its slot
+            sid = ((start + np.arange(c.size))[:, None] * nq + np.arange(nq)[None, :]).reshape(-1)
+            start += c.size
+            sid, d = self.images(sid, d0.reshape(-1, 3), float(env.cutoff[n]))
             keep = np.einsum("pi,pi->p", d, d) < env.cutoff[n] ** 2
-            point_l.append(pid[keep])
+            slot_l.append(sid[keep])
             d_l.append(d[keep])
             part_l.append(np.full(int(keep.sum()), n, dtype=np.int64))
-        if point_l:
-            point = np.concatenate(point_l)
+        if slot_l:
+            sid = np.concatenate(slot_l)
             d = np.concatenate(d_l)
             particle = np.concatenate(part_l)
         else:
-            point, d, particle = np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0, np.int64)
+            sid, d, particle = np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0, np.int64)
+        slot, q = np.divmod(sid, nq)
+        point = inverse[slot] * nq + q
         kernels = forcing.envelope_kernels(d, particle, env)
-        return PairSet(rule, cells, point, particle, d, weights[point], weights, kernels)
+        return PairSet(rule, cells, point, particle, d, weights[point], weights, kernels, slot, inverse,
+                       slot_particle)
+
+    def stencil(self, pairs: PairSet, n: int, ndofs: int) -> DofStencil:
+        """The sparse spreading/filtering matrices of a configuration from its pairs (reference route).
+
+        Per slot (a particle and one of its cells) the weighted kernels at the cell's Q points
+        are contracted with the Q x D basis table, then the slots' D local dofs are summed
+        into (particle, dof) entries.  ``fused_stencil`` computes the same without pairs.
+        """
+        nq, nd = pairs.rule.basis.shape
+        k = pairs.slot_cell.size
+        sid = pairs.slot * nq + pairs.point % nq
+        mono, grad = pairs.kernels
+        columns = [pairs.weight * mono] + [pairs.weight * grad[:, j] for j in range(3)]
+        # (K, Q) tables of each weighted kernel, then (K, D) by one BLAS product each
+        per_slot = [np.bincount(sid, weights=c, minlength=k * nq).reshape(k, nq) @ pairs.rule.basis
+                    for c in columns]
+        mono_total = np.bincount(pairs.particle, weights=columns[0], minlength=n)
+        grad_total = np.stack([np.bincount(pairs.particle, weights=c, minlength=n) for c in columns[1:]], axis=1)
+        return self.assemble_stencil(per_slot[0], np.stack(per_slot[1:], axis=2), pairs.slot_particle,
+                                     pairs.cells[pairs.slot_cell], mono_total, grad_total, n, ndofs)
+
+    def fused_stencil(self, positions: np.ndarray, env: forcing.Envelopes, quadrature_degree: int,
+                      candidates: list[np.ndarray], ndofs: int) -> DofStencil:
+        """``stencil`` of a configuration in one numba pass over its candidate cells' points.
+
+        positions (N,3); ``candidates`` from :meth:`touched_cells`.  Memory and time go with
+        the (particle, cell) slots, with no per-point arrays.
+        """
+        positions = np.ascontiguousarray(positions, dtype=float).reshape(-1, 3)
+        n = positions.shape[0]
+        rule = self.rule(quadrature_degree)
+        counts = np.array([c.size for c in candidates], dtype=np.int64)
+        slot_ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        slot_cell = np.concatenate(candidates).astype(np.int64) if n else np.zeros(0, np.int64)
+        mono, grad, mono_total, grad_total = slot_stencils(
+            np.ascontiguousarray(self.vertices[:, 0, :]), np.ascontiguousarray(self.jacobian), self.volume,
+            np.ascontiguousarray(rule.points, dtype=float), np.ascontiguousarray(rule.weights, dtype=float),
+            np.ascontiguousarray(rule.basis, dtype=float), slot_ptr, slot_cell, positions,
+            np.ascontiguousarray(env.sigma), np.ascontiguousarray(env.sigma_dipole), np.ascontiguousarray(env.cutoff),
+            np.ascontiguousarray(self.lengths, dtype=float))
+        slot_particle = np.repeat(np.arange(n, dtype=np.int64), counts)
+        return self.assemble_stencil(mono, grad, slot_particle, slot_cell, mono_total, grad_total, n, ndofs)
+
+    def assemble_stencil(self, mono: np.ndarray, grad: np.ndarray, slot_particle: np.ndarray,
+                         slot_cell: np.ndarray, mono_total: np.ndarray, grad_total: np.ndarray, n: int,
+                         ndofs: int) -> DofStencil:
+        """Sum per-slot stencils mono (K,D), grad (K,D,3) of slots (particle, mesh cell) into CSR matrices."""
+        nd = mono.shape[1] if mono.ndim == 2 else self.cell_dofs.shape[1]
+        rows = np.repeat(slot_particle, nd)
+        cols = self.cell_dofs[slot_cell].reshape(-1)
+        key, inv = np.unique(rows * ndofs + cols, return_inverse=True)
+        row, col = np.divmod(key, ndofs)
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(row, minlength=n))])
+        tables = [mono] + [grad[:, :, j] for j in range(3)]
+        mats = [scipy.sparse.csr_matrix((np.bincount(inv, weights=t.reshape(-1), minlength=key.size), col, indptr),
+                                        shape=(n, ndofs)) for t in tables]
+        return DofStencil(mats[0], tuple(mats[1:]), mono_total, grad_total)
+
+    def spread_stencil(self, st: DofStencil, force: np.ndarray | None,
+                       dipole: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """``spread`` through the stencil: b (ndofs,3) local block contributions, and the net force (3,).
+
+        b_{i,k} = sum_n mono[n,i] F_{n,k} + sum_{n,j} grad_j[n,i] G_{n,k,j} (eq 2-9 projected on
+        phi_i); the net force is sum_n F_n mono_total_n + G_n grad_total_n.
+        """
+        b = np.zeros((st.mono.shape[1], 3))
+        total = np.zeros(3)
+        if force is not None:
+            b += st.mono.T @ force
+            total += st.mono_total @ force
+        if dipole is not None:
+            for j in range(3):
+                b += st.grad[j].T @ dipole[:, :, j]
+            total += np.einsum("nkj,nj->k", dipole, st.grad_total)
+        return b, total
+
+    def filter_stencil(self, st: DofStencil, u_blocks: np.ndarray, want_strain: bool) -> forcing.Moments:
+        """``filter`` through the stencil: V = mono u, D_ij = -grad_j u_i, then Omega and E."""
+        vel = st.mono @ u_blocks
+        dmom = -np.stack([g @ u_blocks for g in st.grad], axis=2)  # (N,3,3), [n, i, j]
+        omega, strain = forcing.velocity_gradient_moments_to(dmom)
+        return forcing.Moments(vel, omega, strain if want_strain else None)
 
     # ------------------------------------------------------------------ operators
     def spread(self, pairs: PairSet, env: forcing.Envelopes, force: np.ndarray | None,
