@@ -23,7 +23,8 @@ LAYERS: list[list[str]] = [
     ["particles"],
     ["placement"],
     ["forcing"],                                                       # Gaussian envelopes, eq 2-6, 2-9
-    ["fem.options", "fem.meshes", "fem.constraints", "fem.quadrature"],
+    ["fem.options", "fem.meshes", "fem.constraints", "fem.stencil_kernels"],
+    ["fem.quadrature"],
     ["fem.operator", "fem.diagnostics"],
     ["fem.backend", "spectral"],                                       # the two Stokes backends
     ["fem"],
