@@ -50,11 +50,13 @@ class Evaluation:
         mobility: the FCM solve (velocities, rotation rates, stresslets; all (N,...)).
         pair_dipole: (3,3) sum over interacting pairs of r_i F_j (pair-force dipole, eq 2-56).
         close_pairs: number of pairs inside the repulsion/lubrication range.
+        forces: (N,3) every monopole the solve spread: external, repulsion and lubrication.
     """
 
     mobility: MobilityResult
     pair_dipole: np.ndarray
     close_pairs: int = 0
+    forces: np.ndarray | None = None
 
 
 @dataclass
@@ -119,11 +121,12 @@ class FCMModel:
             result = lub.mobility
             pair_dipole += lub.dipole
             close += lub.pairs
+            force = force + lub.pair_forces.particle_forces(n)
         else:
             result = mobility(force, self.torque)
         self.stats_counters["solves"] += result.solves
         self.stats_counters["rigidity_iterations"] += result.iterations
-        return Evaluation(result, pair_dipole, close)
+        return Evaluation(result, pair_dipole, close, force)
 
 
 # ----------------------------------------------------------------------------------------

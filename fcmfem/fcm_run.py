@@ -20,12 +20,13 @@ import numpy as np
 from . import placement
 from .backends import make_backend, model_description
 from .dynamics import SCHEME_ORDER, Evaluation, FCMModel, TrajectoryState, advance
+from .forcing import dipole_tensor
 from .mobility import ShearFlow, solve_mobility
 from .output import mpi_rank, progress, save_npz_atomic, write_json_atomic
 from .particles import Particles, overlaps
 from .results import run_results, run_timing
 from .scene import Scene
-from .stats import SuspensionStatistics, rotation_fluctuations, velocity_fluctuations
+from .stats import SuspensionStatistics, effective_viscosity, rotation_fluctuations, velocity_fluctuations
 from .trajectory import TrajectoryWriter
 
 log = logging.getLogger(__name__)
@@ -85,16 +86,40 @@ def run_fcm_static(scene: Scene, state: Particles, out: Path | None = None) -> d
         warnings += backend.warnings(state.positions, state.radii)
         model = build_model(scene, state, backend)
         model.final_field = bool(scene.output["fields"])
-        result = model.evaluate(state.positions).mobility
+        ev = model.evaluate(state.positions)
+        result = ev.mobility
+        statistics = static_wall_statistics(scene, model, state.positions, ev)
     solve_s = time.perf_counter() - t1
+    if backend is None:
+        statistics = {}
     solver = backend.report() if backend is not None else {"backend": "none", "reason": "nothing forces the fluid"}
     solver.update({"stokes_solves": result.solves, "rigidity_iterations": result.iterations,
                    "rigidity_residual": result.residual})
     if backend is not None and scene.output["fields"] and out is not None:
         solver["fields"] = str(write_fields(backend, Path(out)))
-    return run_results(state.positions, state.radii, model_description(scene), {},
+    return run_results(state.positions, state.radii, model_description(scene), statistics,
                        run_timing(setup_s, solve_s, 0, None), solver, warnings,
                        result.velocity, result.angular_velocity, result.stresslet)
+
+
+def static_wall_statistics(scene: Scene, model: FCMModel, positions: np.ndarray, ev: Evaluation) -> dict:
+    """A sheared wall-bounded configuration's viscosity two ways: wall traction and particle stress.
+
+    For force-free particles between walls moving at fixed velocity the mean wall shear
+    stress is mu gamma + (1/V) (sum S_xy - sum_pairs sym(d F)_xy) (eq 2-56): the walls as a
+    rheometer, next to the stresslets (tests/test_fem_fcm.py checks the identity).
+    """
+    walls = wall_stress(model, positions, ev)
+    if walls is None or scene.shear_rate == 0.0:
+        return {}
+    mu, gamma = scene.viscosity, scene.shear_rate
+    return {
+        "wall_shear_stress": {"bottom": float(walls[0]), "top": float(walls[1]), "mean": float(walls.mean()),
+                              "samples": 1},
+        "wall_viscosity": float(walls.mean()) / (mu * gamma),
+        "effective_viscosity": effective_viscosity(ev.mobility.stresslet.sum(axis=0), ev.pair_dipole,
+                                                   float(np.prod(scene.size)), mu, gamma),
+    }
 
 
 def write_fields(backend, out: Path) -> Path:
@@ -122,6 +147,23 @@ def new_statistics(scene: Scene, state: Particles, domain) -> SuspensionStatisti
     )
 
 
+def wall_stress(model: FCMModel, positions: np.ndarray, ev: Evaluation) -> np.ndarray | None:
+    """Shear stress of the total flow on the walls y = 0 and y = Ly (2,), or None without walls.
+
+    One more Stokes solve, of the configuration's whole forcing (every monopole, torques and
+    the final stresslets), whose wall traction the FE backend integrates
+    (``FEMBackend.wall_shear_stress``), plus the undisturbed mu * shear_rate.
+    """
+    backend = model.backend
+    if not model.domain.walls or not hasattr(backend, "wall_shear_stress"):
+        return None
+    n = positions.shape[0]
+    dipole = dipole_tensor(model.torque, ev.mobility.stresslet, n)
+    backend.solve(positions, model.radii, ev.forces, dipole, want_strain=False)
+    model.stats_counters["solves"] += 1
+    return model.viscosity * model.domain.shear_rate + backend.wall_shear_stress()
+
+
 def add_sample(stats: SuspensionStatistics, t: float, positions: np.ndarray, displacement: np.ndarray,
                model: FCMModel, ev: Evaluation) -> None:
     """Feed one configuration's motion, as fluctuations about the background (eq 2-32), to ``stats``."""
@@ -135,6 +177,7 @@ def add_sample(stats: SuspensionStatistics, t: float, positions: np.ndarray, dis
         stresslet=mob.stresslet,
         pair_dipole=ev.pair_dipole,
         domain=model.domain,
+        wall_stress=wall_stress(model, positions, ev),
     )
 
 

@@ -232,3 +232,61 @@ def test_regularised_oseen_formula_is_consistent():
     stokeslet = (np.eye(3) / r + np.outer(far[0], far[0]) / r**3) / (8 * np.pi * MU)
     # beyond 40 sigma only the sigma^2/r^3 term of eq 2-8 remains: relative size (sigma/r)^2
     np.testing.assert_allclose(o(far)[0], stokeslet, atol=2 * (sigma / r) ** 2 * np.abs(stokeslet).max())
+
+
+# ----------------------------------------------------------------------------- walls as a rheometer
+COUETTE = np.array([8.0, 6.0, 8.0])
+SPHERES = np.array([[2.0, 2.5, 3.0], [5.5, 3.8, 5.0], [4.0, 3.0, 1.5]])
+SPHERE_RADII = np.array([1.0, 0.8, 0.9])
+
+
+@pytest.fixture(scope="module")
+def couette_backend():
+    be = FEMBackend("couette", COUETTE, 1.3, cells=(8, 6, 8), rtol=1e-11)
+    yield be
+    be.close()
+
+
+def test_wall_stress_of_force_free_rigid_spheres_is_their_stresslet_stress(couette_backend):
+    """Force-free spheres between walls sheared at gamma: the mean shear stress of the two walls
+    is mu gamma + (1/V) sum S_xy (eq 2-56), the walls measuring what the particles carry.
+
+    Testing the discrete equations with v = y e_x (in the P2 space) gives it exactly, up to
+    the envelope quadrature's first moment int y d_y Delta' = -1 (its error is below 1e-5 at
+    the automatic degree, docs/fem.md) and the MINRES tolerance: rtol 1e-5 of the particle
+    stress.  The flux gauge's uniform pressure gradient shifts the two walls apart by equal
+    and opposite amounts, which the mean removes.
+    """
+    be, mu, gamma = couette_backend, 1.3, 0.7
+    res = solve_mobility(be, SPHERES, SPHERE_RADII, background=ShearFlow(gamma, COUETTE[1] / 2),
+                         dipole="stresslet", rtol=1e-10, final_field=True)
+    wall = mu * gamma + be.wall_shear_stress()
+    particle = res.stresslet[:, 0, 1].sum() / np.prod(COUETTE)
+    assert particle > 0.02 * mu * gamma  # a real particle stress is being measured
+    assert wall.mean() - mu * gamma == pytest.approx(particle, rel=1e-5)
+    assert abs(wall[0] - wall[1]) > 1e-3 * particle  # this configuration drives a net flux
+
+
+def test_wall_stress_of_a_force_dipole(couette_backend):
+    """Two spheres pushed apart along x by +-F (a force dipole, no shear): the walls carry
+    -(1/V) sum_n y_n F_x,n, the pair-dipole stress of eq 2-56, to the first moment
+    int y Delta = y_n of the discrete envelopes.  Sphere 0 (y = 2.5) has its envelope cut by
+    the wall beyond 4.4 sigma, which moves that moment by ~1e-5 (measured 1.3e-5): rel 1e-4."""
+    be = couette_backend
+    force = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    be.solve(SPHERES, SPHERE_RADII, force, None)
+    expected = -(SPHERES[:, 1] * force[:, 0]).sum() / np.prod(COUETTE)
+    assert be.wall_shear_stress().mean() == pytest.approx(expected, rel=1e-4)
+
+
+def test_fluid_alone_and_a_centred_sphere(couette_backend):
+    """No particles: the wall stress is mu gamma exactly.  One force-free sphere at mid-gap:
+    both walls carry the same stress (mirror symmetry y -> Ly - y)."""
+    be, mu, gamma = couette_backend, 1.3, 1.0
+    be.solve(SPHERES, SPHERE_RADII, None, np.zeros((3, 3, 3)))
+    np.testing.assert_allclose(be.wall_shear_stress(), 0.0, atol=1e-14)
+    centre = np.array([[3.7, 3.0, 4.2]])
+    solve_mobility(be, centre, np.array([1.0]), background=ShearFlow(gamma, 3.0), rtol=1e-10, final_field=True)
+    top, bottom = be.wall_shear_stress()
+    # the mesh is symmetric about y = Ly/2 up to the tetrahedra's orientation: P2 on 8 x 6 x 8
+    assert top == pytest.approx(bottom, rel=1e-2)

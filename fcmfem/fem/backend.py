@@ -155,6 +155,13 @@ class FEMBackend:
         self.work = WorkLog()
         self._pairs_key = None
         self._last_quadrature_degree = None
+        self._gauge = np.zeros(2)
+        if self.kind == "couette":
+            self._walls = self.operator.wall_functionals()
+            # int psi_x dx of each wall's test field: the (f, psi) of a uniform unit force along x
+            self._wall_psi_mass = np.array([self.comm.allreduce(float(self.operator.w_u[blocks[blocks < len(
+                self.operator.w_u)], 0].sum()), op=MPI.SUM) for _, _, blocks in self._walls])
+            self.last_wall_stress = np.zeros(2)
         if self.kind == "couette" and self.net_force == "flux":
             self._build_flux_modes()
         self.setup_seconds = time.perf_counter() - t0
@@ -216,6 +223,7 @@ class FEMBackend:
             for gl, (ul, pl) in zip(g, self._flux_modes):
                 u -= gl * ul
                 p -= gl * pl
+            self._gauge = g  # the uniform force densities -g_l e_l added to the forcing
 
     # ------------------------------------------------------------------ FCM interface
     def pairs(self, positions: np.ndarray, radii: np.ndarray):
@@ -291,6 +299,8 @@ class FEMBackend:
         t1 = time.perf_counter()
         self._solve(b, rtol=rtol)
         self._fix_gauge()
+        if self.kind == "couette":
+            self.last_wall_stress = self._wall_stress(b_blocks, net)
         t2 = time.perf_counter()
         mom = self.quad.filter_stencil(stencil, self.uh.x.array.reshape(-1, 3), want_strain=True)
         out = self._allreduce_moments(mom, want_strain)
@@ -298,6 +308,39 @@ class FEMBackend:
         self.work.filter_s += time.perf_counter() - t2
         self.work.iterations += self.stats.iterations
         return out
+
+    def _wall_stress(self, b_blocks: np.ndarray, net: np.ndarray) -> np.ndarray:
+        """sigma'_xy of the last solve on the walls y = 0 and y = Ly, averaged over each (2,).
+
+        The x-force on a wall is a(u, psi) - int p div psi - (f, psi) (``wall_functionals``),
+        with f the forcing actually solved: the spread b, minus the uniform density of the
+        net-force convention (net/|Omega| for "balanced", g_x for "flux").
+        """
+        u = self.uh.x.array[: self.cv.n_owned]
+        p = self.ph.x.array[: self.cp.n_owned]
+        uniform = self._gauge[0] if self.net_force == "flux" else 0.0
+        if self.net_force == "balanced":
+            uniform = net[0] / self.volume
+        area = self.size[0] * self.size[2]
+        out = np.zeros(2)
+        for k, (gu, gp, blocks) in enumerate(self._walls):
+            local = np.array([float(gu @ u + gp @ p), float(b_blocks[blocks, 0].sum())])
+            work, f_psi = self.comm.allreduce(local, op=MPI.SUM)
+            force = work - f_psi + uniform * self._wall_psi_mass[k]
+            # the fluid's outward normal is -e_y on y = 0 and +e_y on y = Ly
+            out[k] = (-force if k == 0 else force) / area
+        return out
+
+    def wall_shear_stress(self) -> np.ndarray:
+        """Disturbance shear stress sigma'_xy = mu du'_x/dy of the last solve on each wall (2,).
+
+        Averaged over the walls y = 0 and y = Ly (Couette only); the undisturbed Couette flow
+        adds mu * shear_rate to both.  For the stress of a configuration, solve its total
+        forcing last (``mobility.solve_mobility(..., final_field=True)``).
+        """
+        if self.kind != "couette":
+            raise ValueError("wall stresses need kind='couette'")
+        return self.last_wall_stress.copy()
 
     def _same_on_every_rank(self, *arrays):
         """Rank 0's copies of the solve's inputs (arrays or None) on every rank.

@@ -43,6 +43,7 @@ from petsc4py import PETSc
 
 import dolfinx_mpc
 from dolfinx import fem
+import dolfinx.fem.petsc  # noqa: F401  (fem.petsc)
 
 from .constraints import PeriodicConstraint, diagonal_matrix, drop_zeros, periodic_maps
 from .meshes import bounding_box
@@ -264,6 +265,33 @@ class StokesOperator:
         bp = dolfinx_mpc.assemble_vector(lp, self.cp.mpc)
         bp.ghostUpdate(addv=_ADD, mode=_REVERSE)
         return lift, bu.array[: self.cv.n_owned].copy(), bp.array[: self.cp.n_owned].copy()
+
+    def wall_functionals(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Couette: the x-force of the flow on each wall (y = 0, then y = Ly) as a linear functional.
+
+        With psi = e_x phi_i summed over the wall's velocity dofs, the weak form gives the
+        integrated pseudo-traction of the wall, which on a flat no-slip wall is the shear
+        traction:  int_wall (mu du/dn - p n)_x = a(u, psi) - int p div psi - (f, psi).
+        Returns per wall (g_u, g_p, blocks): owned vectors with a(u, psi) - int p div psi =
+        g_u . u + g_p . p over owned dofs, and the wall's local velocity blocks (for (f, psi)).
+        This "consistent" traction converges as fast as the solution itself.
+        """
+        mu = fem.Constant(self.msh, PETSc.ScalarType(self.viscosity))
+        v, q = ufl.TestFunction(self.V), ufl.TestFunction(self.Q)
+        x = self.V.tabulate_dof_coordinates()
+        out = []
+        for wall_y in (0.0, self.size[1]):
+            blocks = self.wall_blocks[np.isclose(x[self.wall_blocks, 1], wall_y, atol=self.tol)]
+            psi = fem.Function(self.V)
+            psi.x.array.reshape(-1, 3)[blocks, 0] = 1.0
+            gu = fem.petsc.assemble_vector(fem.form(mu * ufl.inner(ufl.grad(psi), ufl.grad(v)) * ufl.dx))
+            gu.ghostUpdate(addv=_ADD, mode=_REVERSE)
+            gp = fem.petsc.assemble_vector(fem.form(-q * ufl.div(psi) * ufl.dx))
+            gp.ghostUpdate(addv=_ADD, mode=_REVERSE)
+            out.append((gu.array[: self.cv.n_owned].copy(), gp.array[: self.cp.n_owned].copy(), blocks))
+            gu.destroy()
+            gp.destroy()
+        return out
 
     def flux(self, u_local: np.ndarray, axis: int) -> float:
         """int u_axis dx of a full local velocity array (owned + ghost entries), summed over processes."""

@@ -168,6 +168,7 @@ class SuspensionStatistics:
         stresslet: np.ndarray | None = None,
         pair_dipole: np.ndarray | None = None,
         domain=None,
+        wall_stress: np.ndarray | None = None,
     ) -> None:
         """Add one sample.
 
@@ -182,6 +183,8 @@ class SuspensionStatistics:
             pair_dipole: (3,3) sum d (x) F of the pair forces (repulsion, lubrication,
                 collisions) or None.
             domain: the domain now (Lees-Edwards offset); default the one given at construction.
+            wall_stress: (2,) shear stress sigma_xy of the total flow on the walls y = 0 and
+                y = Ly (wall-bounded FE runs), or None.
         """
         st = self.state
         domain = self.domain if domain is None else domain
@@ -213,6 +216,10 @@ class SuspensionStatistics:
                 raise ValueError("the stress needs the domain volume: pass volume= or a domain")
             st["stress_sum"] = st["stress_sum"] + particle_shear_stress(ssum, pair_dipole, volume)
             st["stress_samples"] = np.array(int(st["stress_samples"]) + 1)
+        if wall_stress is not None:
+            st.setdefault("wall_stress_sum", np.zeros(2))
+            st["wall_stress_sum"] = st["wall_stress_sum"] + np.asarray(wall_stress, dtype=float)
+            st["wall_samples"] = np.array(int(st.get("wall_samples", 0)) + 1)
         if domain is not None:
             self._add_pairs(domain, positions)
         add_pdf_counts(st, labels, ns, v, self.pdf_bins, self.pdf_width)
@@ -343,6 +350,12 @@ class SuspensionStatistics:
         if int(st["stress_samples"]) > 0 and gamma != 0.0:
             mean_stress = float(st["stress_sum"]) / int(st["stress_samples"])
             out["effective_viscosity"] = 1.0 + mean_stress / (self.viscosity * gamma)
+        if int(st.get("wall_samples", 0)) > 0:
+            walls = st["wall_stress_sum"] / int(st["wall_samples"])
+            # the walls as a rheometer: the mean of both walls' shear stress over mu gamma
+            out["wall_shear_stress"] = {"bottom": float(walls[0]), "top": float(walls[1]),
+                                        "mean": float(walls.mean()), "samples": int(st["wall_samples"])}
+            out["wall_viscosity"] = float(walls.mean()) / (self.viscosity * gamma) if gamma != 0.0 else None
         out["time_series"] = {"t": st["t"].tolist(), "granular_temperature": st["temperature_series"].tolist()}
         g = self.pair_distribution()
         if g is not None:

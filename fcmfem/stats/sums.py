@@ -26,6 +26,7 @@ def empty_state(max_lag: int, n: int, nspecies: int) -> dict:
         "pos_buffer": np.zeros((k, n, 3)), "pos_filled": np.zeros((), int),
         "msd_sum": np.zeros((ns, k, 3)), "msd_count": np.zeros((ns, k)),
         "stress_sum": np.zeros(()), "stress_samples": np.zeros((), int),
+        "wall_stress_sum": np.zeros(2), "wall_samples": np.zeros((), int),
         "last_shear_rate": np.zeros(()), "last_volume": np.zeros(()),
         "g_counts": np.zeros(0), "g_expected": np.zeros(0), "r_edges": np.zeros(0),
         "pdf_edges": np.zeros((0, 3)), "pdf_counts": np.zeros((ns, 0, 3)), "pdf_total": np.zeros(ns),
