@@ -7,7 +7,49 @@ backend is imported only when a scene asks for it: the spectral path never loads
 
 from __future__ import annotations
 
-from .scene import Scene
+from .scene import Scene, available_memory, estimate_memory
+
+#: ``solver.linear = "auto"`` keeps a factorisation for the run when it replaces at least this
+#: many solves (docs/fem.md: at 113k dofs the MUMPS factorisation costs as much as ~200
+#: repeated solves, each then 3x cheaper than MINRES) ...
+LU_MIN_SOLVES = 200
+#: ... and its estimated memory fits in this budget (the project's peak target on 24 GB) and
+#: in half the memory available.
+LU_MEMORY_BUDGET = 4e9
+#: Solves per configuration of a sheared FCM suspension with stresslets: the first solve and
+#: ~4 rigidity CG products (benchmarks/bench_fem_dynamics.py); an RK4 start-up step has four.
+SOLVES_PER_CONFIGURATION = 5
+
+
+def expected_solves(scene: Scene) -> int:
+    """Rough number of Stokes solves a scene's run will make."""
+    tim = scene.time
+    if tim["mode"] == "static":
+        configurations = tim["samples"]
+    elif tim["steps"] == 0:
+        configurations = 1
+    else:
+        configurations = tim["steps"] + 1 + 3 * min(tim["steps"], 3)
+    return SOLVES_PER_CONFIGURATION * configurations
+
+
+def choose_linear(scene: Scene) -> tuple[str, str]:
+    """The FE linear solver of a scene and why: ``solver.linear``, or for "auto" LU when its
+    factorisation fits the memory budget and the run makes enough solves to repay it."""
+    sol = scene.solver
+    if sol["linear"] != "auto":
+        return sol["linear"], f"solver.linear = {sol['linear']!r}"
+    if sol.get("mesh") is not None:
+        return "fieldsplit", "auto: fieldsplit (a mesh file's size is not known before it is read)"
+    lu_bytes = estimate_memory(scene.model, {**sol, "linear": "lu"})
+    budget = min(LU_MEMORY_BUDGET, 0.5 * available_memory())
+    solves = expected_solves(scene)
+    if lu_bytes <= budget and solves >= LU_MIN_SOLVES:
+        return "lu", (f"auto: lu (factorisation ~{lu_bytes / 1e9:.1f} GB within {budget / 1e9:.1f} GB, "
+                      f"kept for ~{solves} solves)")
+    why = (f"LU would need ~{lu_bytes / 1e9:.1f} GB > {budget / 1e9:.1f} GB" if lu_bytes > budget
+           else f"~{solves} solves do not repay a factorisation")
+    return "fieldsplit", f"auto: fieldsplit ({why})"
 
 
 def make_backend(scene: Scene):
@@ -19,18 +61,21 @@ def make_backend(scene: Scene):
         return SpectralBackend(scene.size, scene.viscosity, tuple(sol["grid"]), truncation=sol["truncation"])
     from .fem import FEMBackend
 
-    return FEMBackend(
+    linear, reason = choose_linear(scene)
+    backend = FEMBackend(
         kind=scene.domain_kind,
         size=scene.size,
         viscosity=scene.viscosity,
         cells=tuple(sol["cells"]),
         mesh=sol.get("mesh"),
         degree=sol["degree"],
-        linear=sol["linear"],
+        linear=linear,
         rtol=sol["rtol"],
         petsc_options=sol.get("petsc_options"),
         truncation=sol["truncation"],
     )
+    backend.linear_selection = reason
+    return backend
 
 
 def model_description(scene: Scene) -> dict:

@@ -42,3 +42,13 @@ def run_table(table: dict, out: Path, overrides: list[str] = ()) -> tuple[Scene,
         apply_override(table, item)
     scene = parse_scene(table)
     return scene, run_scene(scene, Path(out))
+
+
+def run_demo(table: dict, out: Path, overrides: list[str], figures, check_physics) -> dict:
+    """A scene demo: ``run_table``, then ``figures(scene, results, out)`` and the demo's own
+    ``check_physics(scene, results)`` assertion; returns the results."""
+    out = Path(out)
+    scene, results = run_table(table, out, overrides)
+    figures(scene, results, out)
+    check_physics(scene, results)
+    return results

@@ -81,7 +81,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any]]] = {
         "cells": ("ivec3+", list(defaults.FEM_CELLS)),
         "mesh": ("str", None),
         "degree": ("int+", defaults.FEM_DEGREE),
-        "linear": ("str:fieldsplit|lu", defaults.FEM_LINEAR),
+        "linear": ("str:fieldsplit|lu|auto", defaults.FEM_LINEAR),
         "rtol": ("float+", defaults.FEM_RTOL),
         "grid": ("ivec3+", list(defaults.SPECTRAL_GRID)),
         "truncation": ("float+", defaults.TRUNCATION),
@@ -543,6 +543,11 @@ def _check_solver(sol: dict, dom: dict, problems: list[str]) -> None:
     mesh = sol.get("mesh")
     if mesh is not None and not Path(mesh).is_file():
         problems.append(f"solver.mesh = {mesh!r}: file not found")
+
+
+def available_memory() -> float:
+    """Bytes of memory available now (MemAvailable), or 8 GB where /proc/meminfo is unreadable."""
+    return _available_memory()
 
 
 def _available_memory() -> float:

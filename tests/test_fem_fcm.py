@@ -280,9 +280,10 @@ def test_wall_stress_of_a_force_dipole(couette_backend):
 
 
 def test_fluid_alone_and_a_centred_sphere(couette_backend):
-    """No particles: the wall stress is mu gamma exactly.  One force-free sphere at mid-gap:
-    both walls carry the same stress (mirror symmetry y -> Ly - y)."""
-    be, mu, gamma = couette_backend, 1.3, 1.0
+    """No forcing: the disturbance puts no stress on the walls (the total is mu gamma exactly).
+    One force-free sphere at mid-gap: both walls carry the same stress (mirror symmetry
+    y -> Ly - y)."""
+    be, gamma = couette_backend, 1.0
     be.solve(SPHERES, SPHERE_RADII, None, np.zeros((3, 3, 3)))
     np.testing.assert_allclose(be.wall_shear_stress(), 0.0, atol=1e-14)
     centre = np.array([[3.7, 3.0, 4.2]])

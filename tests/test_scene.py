@@ -121,3 +121,32 @@ def test_console_entry_point(write_scene):
     assert proc.returncode == 2 and "overlap" in proc.stderr
     proc = subprocess.run([sys.executable, "-m", "fcmfem", "demo", "--list"], capture_output=True, text=True)
     assert proc.returncode == 0
+
+
+def _auto_scene(cells, steps, mode="dynamic"):
+    from fcmfem.scene import parse_scene
+
+    return parse_scene({"domain": {"kind": "couette", "size": [8.0, 8.0, 8.0], "shear_rate": 1.0},
+                        "particles": {"radius": 1.0, "positions": [[4.0, 4.0, 4.0]]},
+                        "solver": {"backend": "fem", "cells": cells, "linear": "auto"},
+                        "time": {"steps": steps, "mode": mode, "dt": 0.05}})
+
+
+def test_auto_linear_solver_keeps_a_factorisation_only_where_it_pays():
+    """solver.linear = "auto": LU for a long run on a small mesh (its ~0.2 GB factorisation is
+    repaid by thousands of solves), MINRES for one solve or for a mesh whose factorisation
+    would exceed the 4 GB budget (24^3 cells: ~1.5M dofs, ~300 GB by the estimate)."""
+    from fcmfem.backends import choose_linear
+
+    linear, why = choose_linear(_auto_scene([6, 6, 6], 1000))
+    assert linear == "lu" and why.startswith("auto: lu")
+    assert choose_linear(_auto_scene([6, 6, 6], 0))[0] == "fieldsplit"
+    linear, why = choose_linear(_auto_scene([24, 24, 24], 1000))
+    assert linear == "fieldsplit" and "GB" in why
+    assert choose_linear(parse_scene_with_linear("lu")) == ("lu", "solver.linear = 'lu'")
+
+
+def parse_scene_with_linear(linear):
+    from fcmfem.scene import parse_scene
+
+    return parse_scene({"domain": {"size": [8.0, 8.0, 8.0]}, "solver": {"linear": linear}})

@@ -28,7 +28,7 @@ import numpy as np
 
 from fcmfem import viz
 from fcmfem.trajectory import read_trajectory
-from fcmfem.run import run_table
+from fcmfem.run import run_demo
 
 NAME = "couette"
 log = logging.getLogger(NAME)
@@ -58,11 +58,7 @@ def scene_table(smoke: bool) -> dict:
 
 
 def run(out: Path, smoke: bool = False, overrides: list[str] = ()) -> dict:
-    out = Path(out)
-    scene, results = run_table(scene_table(smoke), out, overrides)
-    figures(scene, results, out)
-    check_physics(scene, results)
-    return results
+    return run_demo(scene_table(smoke), out, overrides, figures, check_physics)
 
 
 def figures(scene, results: dict, out: Path) -> None:

@@ -33,7 +33,7 @@ import numpy as np
 from fcmfem import viz
 from fcmfem.trajectory import read_trajectory
 from fcmfem.output import write_json_atomic
-from fcmfem.run import run_table
+from fcmfem.run import run_demo
 
 NAME = "periodic-shear"
 log = logging.getLogger(NAME)
@@ -65,16 +65,13 @@ def scene_table(smoke: bool) -> dict:
 
 # ## Run
 #
-# `run_table` validates the scene, places the spheres, integrates and writes `results.json`
-# (kept current during the run; `fcmfem run ... --resume` continues a killed run).
+# `run_demo` hands the table to `run_table`, which validates the scene, places the spheres,
+# integrates and writes `results.json` (kept current during the run; `fcmfem run ... --resume`
+# continues a killed run), then draws the figures and checks the physics below.
 
 
 def run(out: Path, smoke: bool = False, overrides: list[str] = ()) -> dict:
-    out = Path(out)
-    scene, results = run_table(scene_table(smoke), out, overrides)
-    figures(scene, results, out)
-    check_physics(scene, results)
-    return results
+    return run_demo(scene_table(smoke), out, overrides, figures, check_physics)
 
 
 def figures(scene, results: dict, out: Path) -> None:

@@ -153,6 +153,7 @@ class FEMBackend:
         self.solves = 0
         self.solve_seconds = 0.0
         self.work = WorkLog()
+        self.linear_selection: str | None = None  # why ``linear`` was chosen (set by backends.make_backend)
         self._pairs_key = None
         self._last_quadrature_degree = None
         self._gauge = np.zeros(2)
@@ -409,6 +410,7 @@ class FEMBackend:
             "degree": self.degree,
             "elements": f"P{self.degree}-P{self.degree - 1}",
             "linear": self.linear,
+            "linear_selection": self.linear_selection,
             "iterations": int(self.stats.iterations),
             "residual": float(self.stats.residual),
             "setup_s": float(self.setup_seconds),

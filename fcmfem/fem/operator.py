@@ -43,7 +43,7 @@ from petsc4py import PETSc
 
 import dolfinx_mpc
 from dolfinx import fem
-import dolfinx.fem.petsc  # noqa: F401  (fem.petsc)
+import dolfinx.fem.petsc  # noqa: F401  (makes fem.petsc available)
 
 from .constraints import PeriodicConstraint, diagonal_matrix, drop_zeros, periodic_maps
 from .meshes import bounding_box

@@ -273,7 +273,7 @@ class EnvelopeQuadrature:
         pts = self.physical_points(cells, rule)  # (U,Q,3)
         weights = (self.volume[cells][:, None] * rule.weights[None, :]).reshape(-1)
         per = self.lengths > 0
-        point_l, part_l, d_l, slot_l = [], [], [], []
+        part_l, d_l, slot_l = [], [], []
         slot_particle = np.repeat(np.arange(len(cand), dtype=np.int64), [c.size for c in cand])
         start = 0
         for n, c in enumerate(cand):
