@@ -111,6 +111,24 @@ def profiles(traj: dict, ly: float, gamma: float, skip: float, bins: int) -> dic
             "frames": int(keep.sum())}
 
 
+def envelope_moments(result_path: Path, cells: list[int]) -> dict:
+    """How much of the last configuration's stresslet stress the walls can see.
+
+    A wall cuts the part of a dipole envelope beyond it, so the discrete first moment
+    m_n = -int (y - y_n) d_y Delta'_n dx falls below 1 near walls; the walls then feel
+    sum S_xy m_n instead of sum S_xy.  Returns min and mean m and that stresslet-weighted ratio.
+    """
+    from fcmfem.fem import FEMBackend
+
+    r = json.loads(result_path.read_text())
+    pos, s, radii = np.array(r["positions"]), np.array(r["stresslet"]), np.array(r["radii"])
+    be = FEMBackend("couette", SIZE, 1.0, cells=tuple(cells))
+    _, pairs = be.pairs(pos, radii)
+    be.close()
+    m = np.bincount(pairs.particle, weights=-pairs.weight * pairs.d[:, 1] * pairs.kernels[1][:, 1], minlength=len(pos))
+    return {"min": float(m.min()), "mean": float(m.mean()), "weighted": float((s[:, 0, 1] * m).sum() / s[:, 0, 1].sum())}
+
+
 def figures(prof: dict, phi: float, img: Path) -> None:
     import matplotlib
 
@@ -140,7 +158,13 @@ def figures(prof: dict, phi: float, img: Path) -> None:
 
 def write_page(path: Path, data: dict, command: str) -> None:
     c, p = data["couette"], data["periodic"]
-    prof = data["profile"]
+    prof, mom = data["profile"], data["envelope_moments"]
+    phi_y = np.asarray(prof["phi"])
+    y = np.asarray(prof["y"])
+    quarter = max(1, len(y) // 4)
+    k_lo, k_hi = int(np.argmax(phi_y[:quarter])), len(y) - quarter + int(np.argmax(phi_y[-quarter:]))
+    t = np.asarray(prof["T"], dtype=float)
+    mid = slice(len(y) // 2 - 2, len(y) // 2 + 2)
     def cell(x):
         return "-" if x is None or not np.isfinite(x) else f"{x:.4f}"
 
@@ -159,7 +183,8 @@ with stresslets and the thesis barrier (R_ref = 2.2a), P2-P1 on {c['cells']} cel
 ({c['dofs']} dofs), dt = 0.05/gamma for {data['strain']:.0f} strain units, sampled every
 {data['every']} steps, statistics after {data['skip']:.1f} strain units.
 Cost: {c['wall_s'] / 60:.1f} minutes on {c['processes']} process(es), {c['step_s']:.2f} s per step
-(the FE time step of benchmarks/bench_fem_dynamics.py), {c['solves']} Stokes solves.
+(the FE time step of benchmarks/bench_fem_dynamics.py, plus one solve per sample for the wall
+stress), {c['solves']} Stokes solves.
 The periodic comparison is the same box with Lees-Edwards images (spectral FCM, 48 x 24 x 48),
 {p['wall_s'] / 60:.1f} minutes.
 
@@ -178,8 +203,12 @@ per unit volume (tests/test_fem_fcm.py checks it to the quadrature's accuracy). 
 differ by {100 * (c['effective_viscosity'] - c['wall_viscosity']) / (c['effective_viscosity'] - 1):.1f}% of the
 particle contribution: in a gap of 8a most spheres are within the envelope cutoff (6 sigma =
 3.4a) of a wall, which cuts off part of their dipole envelope, so the fluid, and with it the
-walls, feels less than the whole stresslet.  The wall value is the stress the apparatus would
-measure.  Bottom and top walls separately: {c['wall_bottom']:.4f} and {c['wall_top']:.4f} (times mu gamma);
+walls, feels less than the whole stresslet.  Measured at the last configuration: the discrete
+first moments m = -int (y - y_n) d_y Delta' of the dipole envelopes are {mom['mean']:.3f} on average
+(1 uncut, {mom['min']:.3f} for the sphere nearest a wall), and weighted by the stresslets
+{mom['weighted']:.3f}, i.e. the cut explains a {100 * (1 - mom['weighted']):.1f}% deficit of the particle
+stress seen by the walls; the rest of the difference is not accounted for here.  The wall value
+is the stress the apparatus would measure.  Bottom and top walls separately: {c['wall_bottom']:.4f} and {c['wall_top']:.4f} (times mu gamma);
 they differ where the zero-net-flux condition's mean pressure gradient acts.
 
 ## Across the gap
@@ -189,10 +218,13 @@ they differ where the zero-net-flux condition's mean pressure gradient acts.
 |---|---|---|---|---|
 {rows}
 
-phi(y) counts each sphere's cross-section in the slab, so it vanishes within one radius of a
-wall; the first layer of centres sits at y = a from each wall, where spheres line up in the
-flow direction.  T is the variance of V - gamma (y - Ly/2) e_x in units of (gamma a)^2.
-Periodic box at the same phi: T_xx, T_yy, T_zz = {p['T'][0]:.4f}, {p['T'][1]:.4f}, {p['T'][2]:.4f}.
+phi(y) counts each sphere's cross-section in the slab, so it vanishes at the walls.  A layer
+forms next to each wall: phi peaks at y = {y[k_lo]:.2f}a ({phi_y[k_lo]:.3f}) and y = {y[k_hi]:.2f}a
+({phi_y[k_hi]:.3f}) against the mean {data['phi_actual']:.3f}.  T is the variance of
+V - gamma (y - Ly/2) e_x in units of (gamma a)^2 (bins with fewer than 10 centres left out).
+Mid-gap (the four central bins) T_xx, T_yy, T_zz = {np.nanmean(t[mid, 0]):.4f}, {np.nanmean(t[mid, 1]):.4f},
+{np.nanmean(t[mid, 2]):.4f}; the periodic box at the same phi gives {p['T'][0]:.4f}, {p['T'][1]:.4f}, {p['T'][2]:.4f}:
+the walls damp the fluctuations, most strongly across the gap (T_yy).
 
 ## What is left out
 One seed and {data['strain']:.0f} strain units: the profile's error bars (seeds, longer runs) and a
@@ -226,7 +258,9 @@ def main() -> int:
         wall_s = run(scene, out / kind, processes if kind == "couette" else 1)
         res = json.loads((out / kind / "results.json").read_text())
         st = res["statistics"]
-        results[kind] = {"N": len(res["positions"]), "wall_s": res["timing"]["wall_s"], "run_s": wall_s,
+        # setup + solve seconds: solve_s accumulates over resumed sessions, wall_s is the last one's
+        results[kind] = {"N": len(res["positions"]), "wall_s": res["timing"]["setup_s"] + res["timing"]["solve_s"],
+                         "run_s": wall_s,
                          "step_s": res["timing"]["solve_s"] / max(res["timing"]["steps"], 1),
                          "effective_viscosity": st.get("effective_viscosity"), "T": np.diag(st["T"]).tolist(),
                          "processes": res["solver"].get("processes", 1), "solves": res["solver"].get("solves"),
@@ -239,7 +273,8 @@ def main() -> int:
     phi_actual = n * 4.0 / 3.0 * math.pi / float(np.prod(SIZE))
     prof = profiles(read_trajectory(out / "couette" / "trajectory.xyz"), SIZE[1], 1.0, skip, bins=16)
     data = {"phi": args.phi, "phi_actual": phi_actual, "strain": args.strain, "skip": skip, "every": args.every,
-            "date": time.strftime("%Y-%m-%d"), **results, "profile": prof}
+            "date": time.strftime("%Y-%m-%d"), **results, "profile": prof,
+            "envelope_moments": envelope_moments(out / "couette" / "results.json", args.cells)}
     docs = Path(args.docs)
     (docs / "data").mkdir(parents=True, exist_ok=True)
     (docs / "data" / "couette_study.json").write_text(json.dumps(jsonable(data), indent=1))

@@ -228,10 +228,12 @@ def rk4_step(model: FCMModel, x: np.ndarray, dt: float, k1: np.ndarray, guess) -
     dom = model.domain
     offset0 = dom.offset
     dom.advance(0.5 * dt)
-    k2, _ = _evaluate_anywhere(model, x + 0.5 * dt * k1, guess)
-    k3, _ = _evaluate_anywhere(model, x + 0.5 * dt * k2, guess)
+    # each stage's stresslets start the next stage's rigidity iteration: they are closer than
+    # the step's first ones
+    k2, ev = _evaluate_anywhere(model, x + 0.5 * dt * k1, guess)
+    k3, ev = _evaluate_anywhere(model, x + 0.5 * dt * k2, ev.mobility.stresslet)
     dom.advance(0.5 * dt)
-    k4, _ = _evaluate_anywhere(model, x + dt * k3, guess)
+    k4, _ = _evaluate_anywhere(model, x + dt * k3, ev.mobility.stresslet)
     if not dom.walls:  # a Couette slab has no images to move back
         dom.offset = offset0
     return dt * (k1 + 2.0 * k2 + 2.0 * k3 + k4) / 6.0

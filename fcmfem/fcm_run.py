@@ -285,6 +285,7 @@ def run_fcm_dynamics(scene: Scene, state: Particles, out: Path, resume: bool = F
         arrays.update({f"sta_{k}": v for k, v in stats.arrays().items()})
         arrays["traj_bytes"] = np.array(traj.size() if traj is not None else 0)
         arrays["solve_s"] = np.array(solve_s)
+        arrays.update({f"cnt_{k}": np.array(v) for k, v in model.stats_counters.items()})
         save_npz_atomic(ckpt_path, arrays)
         write_json_atomic(out / "results.json", current)
 
@@ -327,4 +328,6 @@ def _resume(ckpt_path: Path, state: Particles, model: FCMModel, traj: Trajectory
         model.domain.offset = traj_state.offset
     if traj is not None:
         traj.truncate(int(arrays["traj_bytes"]))
+    # solve and iteration counts continue from the checkpoint, as an uninterrupted run's would
+    model.stats_counters.update({k[4:]: int(v) for k, v in arrays.items() if k.startswith("cnt_")})
     return traj_state, stats, float(arrays["solve_s"])
