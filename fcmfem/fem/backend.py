@@ -74,6 +74,59 @@ class WorkLog:
     iterations: int = 0
 
 
+def same_on_every_rank(comm: MPI.Comm, *arrays):
+    """Rank 0's copies of a solve's inputs (arrays or None) on every rank.
+
+    Each rank integrates the same trajectory redundantly; should rounding ever set them
+    apart, spreading with different inputs would give wrong sums and could split the ranks'
+    collectives.  Broadcasting the few N x 3 inputs costs microseconds.
+    """
+    if comm.size == 1:
+        return arrays
+    out = []
+    for a in arrays:
+        if a is not None:
+            a = np.array(a, dtype=float)  # a copy: the caller's arrays stay its own
+            comm.Bcast(a, root=0)
+        out.append(a)
+    return tuple(out)
+
+
+class WallTraction:
+    """The shear traction of a Couette solution on its walls y = 0 and y = Ly.
+
+    The x-force on a wall is a(u, psi) - int p div psi - (f, psi) (``StokesOperator.
+    wall_functionals``), with f the forcing actually solved: the spread right-hand side plus
+    any uniform force density of the net-force convention.
+    """
+
+    def __init__(self, operator: StokesOperator, comm: MPI.Comm):
+        self.functionals = operator.wall_functionals()
+        self.comm = comm
+        self.n_u, self.n_p = operator.cv.n_owned, operator.cp.n_owned
+        self.area = float(operator.size[0] * operator.size[2])
+        w_u = operator.w_u
+        # int psi_x dx of each wall's test field: the (f, psi) of a uniform unit force along x
+        self.psi_mass = np.array([comm.allreduce(float(w_u[blocks[blocks < len(w_u)], 0].sum()), op=MPI.SUM)
+                                  for _, _, blocks in self.functionals])
+
+    def shear_stress(self, uh, ph, b_blocks: np.ndarray, uniform: float) -> np.ndarray:
+        """sigma'_xy averaged over the walls y = 0 and y = Ly (2,) of the solution (uh, ph).
+
+        b_blocks: the local spread right-hand side (blocks, 3); uniform: the x force density
+        added to it by the net-force convention.
+        """
+        u, p = uh.x.array[: self.n_u], ph.x.array[: self.n_p]
+        out = np.zeros(2)
+        for k, (gu, gp, blocks) in enumerate(self.functionals):
+            local = np.array([float(gu @ u + gp @ p), float(b_blocks[blocks, 0].sum())])
+            work, f_psi = self.comm.allreduce(local, op=MPI.SUM)
+            force = work - f_psi - uniform * self.psi_mass[k]
+            # the fluid's outward normal is -e_y on y = 0 and +e_y on y = Ly
+            out[k] = (-force if k == 0 else force) / self.area
+        return out
+
+
 class FEMBackend:
     """Taylor-Hood FE Stokes solver of the FCM disturbance flow (``mobility.StokesBackend``).
 
@@ -158,10 +211,7 @@ class FEMBackend:
         self._last_quadrature_degree = None
         self._gauge = np.zeros(2)
         if self.kind == "couette":
-            self._walls = self.operator.wall_functionals()
-            # int psi_x dx of each wall's test field: the (f, psi) of a uniform unit force along x
-            self._wall_psi_mass = np.array([self.comm.allreduce(float(self.operator.w_u[blocks[blocks < len(
-                self.operator.w_u)], 0].sum()), op=MPI.SUM) for _, _, blocks in self._walls])
+            self._walls = WallTraction(self.operator, self.comm)
             self.last_wall_stress = np.zeros(2)
         if self.kind == "couette" and self.net_force == "flux":
             self._build_flux_modes()
@@ -287,7 +337,7 @@ class FEMBackend:
         radii = np.broadcast_to(np.asarray(radii, dtype=float), (n,)).copy()
         force = None if force is None else np.asarray(force, dtype=float).reshape(n, 3)
         dipole = None if dipole is None else np.asarray(dipole, dtype=float).reshape(n, 3, 3)
-        positions, radii, force, dipole = self._same_on_every_rank(positions, radii, force, dipole)
+        positions, radii, force, dipole = same_on_every_rank(self.comm, positions, radii, force, dipole)
         self._check_positions(positions)
         stencil = self.stencil(positions, radii)
         t0 = time.perf_counter()
@@ -301,35 +351,18 @@ class FEMBackend:
         self._solve(b, rtol=rtol)
         self._fix_gauge()
         if self.kind == "couette":
-            self.last_wall_stress = self._wall_stress(b_blocks, net)
+            # the uniform x force density the net-force convention adds to the forcing solved:
+            # -g_x (the flux gauge's mean pressure gradient) or -F_net,x / |Omega| ("balanced")
+            uniform = -self._gauge[0] if self.net_force == "flux" else 0.0
+            if self.net_force == "balanced":
+                uniform = -net[0] / self.volume
+            self.last_wall_stress = self._walls.shear_stress(self.uh, self.ph, b_blocks, uniform)
         t2 = time.perf_counter()
         mom = self.quad.filter_stencil(stencil, self.uh.x.array.reshape(-1, 3), want_strain=True)
         out = self._allreduce_moments(mom, want_strain)
         self.work.spread_s += t1 - t0
         self.work.filter_s += time.perf_counter() - t2
         self.work.iterations += self.stats.iterations
-        return out
-
-    def _wall_stress(self, b_blocks: np.ndarray, net: np.ndarray) -> np.ndarray:
-        """sigma'_xy of the last solve on the walls y = 0 and y = Ly, averaged over each (2,).
-
-        The x-force on a wall is a(u, psi) - int p div psi - (f, psi) (``wall_functionals``),
-        with f the forcing actually solved: the spread b, minus the uniform density of the
-        net-force convention (net/|Omega| for "balanced", g_x for "flux").
-        """
-        u = self.uh.x.array[: self.cv.n_owned]
-        p = self.ph.x.array[: self.cp.n_owned]
-        uniform = self._gauge[0] if self.net_force == "flux" else 0.0
-        if self.net_force == "balanced":
-            uniform = net[0] / self.volume
-        area = self.size[0] * self.size[2]
-        out = np.zeros(2)
-        for k, (gu, gp, blocks) in enumerate(self._walls):
-            local = np.array([float(gu @ u + gp @ p), float(b_blocks[blocks, 0].sum())])
-            work, f_psi = self.comm.allreduce(local, op=MPI.SUM)
-            force = work - f_psi + uniform * self._wall_psi_mass[k]
-            # the fluid's outward normal is -e_y on y = 0 and +e_y on y = Ly
-            out[k] = (-force if k == 0 else force) / area
         return out
 
     def wall_shear_stress(self) -> np.ndarray:
@@ -342,23 +375,6 @@ class FEMBackend:
         if self.kind != "couette":
             raise ValueError("wall stresses need kind='couette'")
         return self.last_wall_stress.copy()
-
-    def _same_on_every_rank(self, *arrays):
-        """Rank 0's copies of the solve's inputs (arrays or None) on every rank.
-
-        Each rank integrates the same trajectory redundantly; should rounding ever set them
-        apart, spreading with different inputs would give wrong sums and could split the ranks'
-        collectives.  Broadcasting the few N x 3 inputs costs microseconds.
-        """
-        if self.comm.size == 1:
-            return arrays
-        out = []
-        for a in arrays:
-            if a is not None:
-                a = np.array(a, dtype=float)  # a copy: the caller's arrays stay its own
-                self.comm.Bcast(a, root=0)
-            out.append(a)
-        return tuple(out)
 
     def _allreduce_moments(self, mom: forcing.Moments, want_strain: bool) -> forcing.Moments:
         out = []
