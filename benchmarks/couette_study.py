@@ -165,6 +165,9 @@ def write_page(path: Path, data: dict, command: str) -> None:
     k_lo, k_hi = int(np.argmax(phi_y[:quarter])), len(y) - quarter + int(np.argmax(phi_y[-quarter:]))
     t = np.asarray(prof["T"], dtype=float)
     mid = slice(len(y) // 2 - 2, len(y) // 2 + 2)
+    filled = np.flatnonzero(np.isfinite(t[:, 0]))
+    edge_lo, edge_hi = int(filled[0]), int(filled[-1])
+    wall_ratio = 0.5 * (t[edge_lo] + t[edge_hi]) / np.nanmean(t[mid], axis=0)
     def cell(x):
         return "-" if x is None or not np.isfinite(x) else f"{x:.4f}"
 
@@ -223,8 +226,10 @@ forms next to each wall: phi peaks at y = {y[k_lo]:.2f}a ({phi_y[k_lo]:.3f}) and
 ({phi_y[k_hi]:.3f}) against the mean {data['phi_actual']:.3f}.  T is the variance of
 V - gamma (y - Ly/2) e_x in units of (gamma a)^2 (bins with fewer than 10 centres left out).
 Mid-gap (the four central bins) T_xx, T_yy, T_zz = {np.nanmean(t[mid, 0]):.4f}, {np.nanmean(t[mid, 1]):.4f},
-{np.nanmean(t[mid, 2]):.4f}; the periodic box at the same phi gives {p['T'][0]:.4f}, {p['T'][1]:.4f}, {p['T'][2]:.4f}:
-the walls damp the fluctuations, most strongly across the gap (T_yy).
+{np.nanmean(t[mid, 2]):.4f}; the periodic box at the same phi gives {p['T'][0]:.4f}, {p['T'][1]:.4f}, {p['T'][2]:.4f}
+(ratios {np.nanmean(t[mid, 0]) / p['T'][0]:.2f}, {np.nanmean(t[mid, 1]) / p['T'][1]:.2f}, {np.nanmean(t[mid, 2]) / p['T'][2]:.2f}).
+Next to the walls (the outermost bins with centres, y = {y[edge_lo]:.2f}a and {y[edge_hi]:.2f}a) they are
+{wall_ratio[0]:.2f}, {wall_ratio[1]:.2f}, {wall_ratio[2]:.2f} times their mid-gap values (mean of both sides).
 
 ## What is left out
 One seed and {data['strain']:.0f} strain units: the profile's error bars (seeds, longer runs) and a
