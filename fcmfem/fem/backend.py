@@ -51,7 +51,7 @@ from .. import defaults, forcing
 from . import diagnostics, quadrature
 from .meshes import box_mesh, read_gmsh
 from .operator import SolveStats, StokesOperator, StokesSolver
-from .options import DEGREES, KINDS, LINEAR, NET_FORCE, NET_FORCE_TEXT
+from .options import DEGREES, KINDS, LINEAR, NET_FORCE
 from .quadrature import EnvelopeQuadrature, automatic_degree
 
 log = logging.getLogger(__name__)
@@ -208,7 +208,7 @@ class FEMBackend:
         self.work = WorkLog()
         self.linear_selection: str | None = None  # why ``linear`` was chosen (set by backends.make_backend)
         self._pairs_key = None
-        self._last_quadrature_degree = None
+        self.quadrature_degree_used = None
         self._gauge = np.zeros(2)
         if self.kind == "couette":
             self._walls = WallTraction(self.operator, self.comm)
@@ -311,7 +311,7 @@ class FEMBackend:
             degree = self._quadrature_degree(cand, env)
             self._stencil = self.quad.fused_stencil(positions, env, degree, cand, self.n_blocks)
             self._pairs_key = key
-            self._last_quadrature_degree = degree
+            self.quadrature_degree_used = degree
             self.work.quadrature_s += time.perf_counter() - t0
             self.work.configurations += 1
         return self._stencil
@@ -418,32 +418,8 @@ class FEMBackend:
                 part.close()
 
     def report(self) -> dict:
-        """Solver description for results.json."""
-        out = {
-            "backend": "fem",
-            "kind": self.kind,
-            "dofs": int(self.dofs),
-            "degree": self.degree,
-            "elements": f"P{self.degree}-P{self.degree - 1}",
-            "linear": self.linear,
-            "linear_selection": self.linear_selection,
-            "iterations": int(self.stats.iterations),
-            "residual": float(self.stats.residual),
-            "setup_s": float(self.setup_seconds),
-            "solve_s": float(self.stats.seconds),
-            "solves": int(self.solves),
-            "solve_s_total": float(self.solve_seconds),
-            "mesh_size": self.mesh_size(),
-            "quadrature_degree": self._last_quadrature_degree,
-            "net_force": self.net_force,
-            "net_force_convention": NET_FORCE_TEXT[self.net_force],
-            "processes": self.comm.size,
-        }
-        if self.cells is not None:
-            out["cells"] = list(self.cells)
-        else:
-            out["mesh"] = self.mesh_path
-        return out
+        """Solver description for results.json (``diagnostics.report``)."""
+        return diagnostics.report(self)
 
     def warnings(self, positions: np.ndarray, radii: np.ndarray) -> list[str]:
         """Resolution and wall warnings for particles at positions (N,3) with radii (N,).

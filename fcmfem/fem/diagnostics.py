@@ -16,7 +16,7 @@ from scipy.special import erf
 from dolfinx import fem, io
 
 from .. import forcing
-from .options import RESOLUTION_LIMIT, WALL_MASS_LIMIT
+from .options import NET_FORCE_TEXT, RESOLUTION_LIMIT, WALL_MASS_LIMIT
 from .quadrature import EnvelopeQuadrature
 
 
@@ -99,3 +99,32 @@ def write_fields(path: str | Path, msh, comm: MPI.Comm, uh: fem.Function, ph: fe
         xdmf.write_mesh(msh)
         xdmf.write_function(u1)
         xdmf.write_function(p)
+
+
+def report(be) -> dict:
+    """The results.json ``solver`` entry of an ``FEMBackend``: discretisation, solver, counts."""
+    out = {
+        "backend": "fem",
+        "kind": be.kind,
+        "dofs": int(be.dofs),
+        "degree": be.degree,
+        "elements": f"P{be.degree}-P{be.degree - 1}",
+        "linear": be.linear,
+        "linear_selection": be.linear_selection,
+        "iterations": int(be.stats.iterations),
+        "residual": float(be.stats.residual),
+        "setup_s": float(be.setup_seconds),
+        "solve_s": float(be.stats.seconds),
+        "solves": int(be.solves),
+        "solve_s_total": float(be.solve_seconds),
+        "mesh_size": be.mesh_size(),
+        "quadrature_degree": be.quadrature_degree_used,
+        "net_force": be.net_force,
+        "net_force_convention": NET_FORCE_TEXT[be.net_force],
+        "processes": be.comm.size,
+    }
+    if be.cells is not None:
+        out["cells"] = list(be.cells)
+    else:
+        out["mesh"] = be.mesh_path
+    return out
