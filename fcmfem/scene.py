@@ -547,10 +547,6 @@ def _check_solver(sol: dict, dom: dict, problems: list[str]) -> None:
 
 def available_memory() -> float:
     """Bytes of memory available now (MemAvailable), or 8 GB where /proc/meminfo is unreadable."""
-    return _available_memory()
-
-
-def _available_memory() -> float:
     try:
         with open("/proc/meminfo") as fh:
             for line in fh:
@@ -584,7 +580,7 @@ def estimate_memory(mod: dict, sol: dict) -> float:
 
 def _memory_problems(mod: dict, sol: dict) -> list[str]:
     need = estimate_memory(mod, sol)
-    have = _available_memory()
+    have = available_memory()
     if need > 0.9 * have:
         what = f"solver.grid = {sol.get('grid')}" if sol.get("backend") == "spectral" else f"solver.cells = {sol.get('cells')} ({sol.get('linear')})"
         return [f"{what} needs about {need / 1e9:.1f} GB, more than the {have / 1e9:.1f} GB available: use a coarser mesh/grid"]
