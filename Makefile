@@ -1,5 +1,5 @@
 # The README's two commands.  Each installs what is missing first (scripts/setup.sh).
-.PHONY: setup demo test bench clean
+.PHONY: setup demo test bench validate clean
 
 setup:
 	@bash scripts/setup.sh
@@ -12,6 +12,10 @@ test: setup
 
 bench: setup
 	.venv/bin/python -m benchmarks
+
+# docs/validation.md: the tests' recorded comparisons and every study (benchmarks/validate.py)
+validate: setup
+	.venv/bin/python benchmarks/validate.py
 
 clean:
 	rm -rf out .pytest_cache

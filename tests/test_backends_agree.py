@@ -38,6 +38,7 @@ pytest.importorskip("dolfinx_mpc")
 
 from fcmfem.dynamics import FCMModel, integrate  # noqa: E402
 from fcmfem.mobility import ShearFlow, solve_mobility  # noqa: E402
+from validation import check_bound  # noqa: E402
 from fcmfem.particles import PeriodicBox  # noqa: E402
 from fcmfem.placement import random_positions  # noqa: E402
 from fcmfem.spectral import SpectralBackend  # noqa: E402
@@ -127,9 +128,10 @@ def test_suspension_fe_converges_to_spectral(suspension):
     # meshes (rates 3.0 and 3.6 are measured on 8..16^3 in docs/fem.md).  The bounds sit below
     # the measured values with room for a different random scene, yet exclude first-order
     # convergence and the no-convergence of a gauge or mean-force mismatch.
-    assert fitted_rate(h, dv) > 2.5, info
-    assert fitted_rate(h, do) > 1.8, info
-    assert fitted_rate(h, ds) > 1.8, info
+    ref = "spectral FCM of the same scene (exponentially converged)"
+    for name, e, p in (("V", dv, 2.5), ("Omega", do, 1.8), ("S", ds, 1.8)):
+        check_bound(f"FE -> spectral, random suspension in shear: rate of {name} (6^3..10^3)", fitted_rate(h, e),
+                    above=p, reference=ref, tolerance_from="P2: h^3 for V; gradients pre-asymptotic, > 1.8")
     # Finest mesh (10^3): measured 1.38e-2 (V), 9.8e-2 (Omega), 1.69e-2 (S).  Bounds 1.5x those:
     # at the measured rates (2.4..4.3) a 1.5x larger error is what a 10-18% coarser mesh gives,
     # so any regression worse than a loss of resolution of that size fails; the values are
@@ -169,9 +171,10 @@ def test_single_sphere_fe_converges_to_spectral(single_sphere):
     # Measured rates on 6/8/10^3: V 6.6 (pre-asymptotic: the error changes sign structure
     # between meshes, so do not read it as the asymptotic rate), Omega 2.9, S 2.2; bounds as
     # in the suspension test and for the same reasons.
-    assert fitted_rate(h, dv) > 2.5, info
-    assert fitted_rate(h, do) > 1.8, info
-    assert fitted_rate(h, ds) > 1.8, info
+    ref = "spectral FCM of the same scene (exponentially converged)"
+    for name, e, p in (("V", dv, 2.5), ("Omega", do, 1.8), ("S", ds, 1.8)):
+        check_bound(f"FE -> spectral, one sphere with F, T in shear: rate of {name} (6^3..10^3)", fitted_rate(h, e),
+                    above=p, reference=ref, tolerance_from="P2: h^3 for V; gradients pre-asymptotic, > 1.8")
     # Finest mesh: measured 4.1e-3 (V), 0.175 (Omega: the disturbance rotation here is only the
     # torque's T/(8 pi mu a^3) ~ 0.025, next to the -rate/2 = -0.5 of the shear; 0.175 of it is
     # 0.9% of the total rotation rate), 1.30e-2 (S).  Bounds 1.5x, as above.

@@ -13,6 +13,7 @@ from fcmfem.dynamics import FCMModel, integrate
 from fcmfem.trajectory import read_trajectory
 from fcmfem.particles import PeriodicBox
 from fcmfem.spectral import SpectralBackend
+from validation import check_bound  # noqa: E402
 
 L = 2 * np.pi * 1.5
 
@@ -47,7 +48,8 @@ def test_adams_bashforth_4_converges_at_fourth_order():
     errors = np.array([np.linalg.norm(final(dt) - ref) for dt in dts])
     rate = np.polyfit(np.log(dts), np.log(errors), 1)[0]
     # fourth order; 0.5 of slack for the pre-asymptotic largest step (16 steps, 3 of them RK4)
-    assert rate > 3.5, (errors, rate)
+    check_bound("AB4 time stepping: convergence order (two interacting spheres)", rate, above=3.5,
+                reference="Adams-Bashforth 4: order 4", tolerance_from="0.5 slack for the pre-asymptotic largest step")
 
 
 def test_lees_edwards_crossing_keeps_multistep_history_continuous():

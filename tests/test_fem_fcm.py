@@ -19,6 +19,7 @@ pytest.importorskip("dolfinx_mpc")
 
 import fcm_analytic as fa  # noqa: E402
 import fourier_fcm as ff  # noqa: E402
+from validation import check_bound, check_close  # noqa: E402
 
 from fcmfem import forcing  # noqa: E402
 from fcmfem.mobility import ShearFlow, solve_mobility  # noqa: E402
@@ -78,8 +79,12 @@ def test_velocities_converge_to_exact_periodic_fcm(refinement):
     eo = np.array([np.abs(r[2] - exact_o).max() for r in rows]) / np.abs(exact_o).max()
     # P2 velocity errors are O(h^3) in L2 and the filtered moments are L2 functionals of u;
     # measured rates 3.5 (V) and 3.0 (Omega) on 6..10: assert at least 2.5
-    assert fitted_rate(h, ev) > 2.5, ev
-    assert fitted_rate(h, eo) > 2.5, eo
+    ref = "exact periodic FCM by direct Fourier sums (tests/fourier_fcm.py)"
+    why = "P2 velocity error O(h^3): moments converge at rate 3, asserted > 2.5"
+    check_bound("FE P2 periodic: convergence rate of V (6^3..10^3 cells)", fitted_rate(h, ev), above=2.5,
+                reference=ref, tolerance_from=why)
+    check_bound("FE P2 periodic: convergence rate of Omega (6^3..10^3 cells)", fitted_rate(h, eo), above=2.5,
+                reference=ref, tolerance_from=why)
     # finest mesh (10^3, h/sigma' = 2.4): measured 1.7e-3 and 2.0e-2
     assert ev[-1] < 3e-3 and eo[-1] < 3e-2
 
@@ -105,8 +110,10 @@ def test_single_sphere_drag_recovers_stokes_and_hasimoto():
     b1, b0 = np.polyfit(x, y - c3 * x**3 - c2 * x**2, 1)
     # mesh errors 0.45%..0.1% over this range (the mesh is finer relative to larger spheres)
     # shift the intercept by < 1% and the slope by < 0.1
-    assert b0 == pytest.approx(1.0, abs=1e-2)
-    assert b1 == pytest.approx(HASIMOTO, abs=0.1)
+    check_close("FE single sphere: Stokes drag (a/L -> 0 intercept)", b0, 1.0, atol=1e-2,
+                reference="Stokes: V = F/(6 pi mu a)", tolerance_from="P2 mesh error 0.1-0.45% on 8^3 cells")
+    check_close("FE single sphere: periodic drag slope in a/L", b1, HASIMOTO, atol=0.1,
+                reference="Hasimoto 1959: -2.8373", tolerance_from="mesh errors shift a 3-point slope by < 0.1")
 
 
 def test_single_sphere_rotation(refinement):
@@ -122,7 +129,10 @@ def test_single_sphere_rotation(refinement):
     fe = rows[-1][2][0, 2] * 8 * np.pi * MU
     # periodic images reduce the rotation by about (a/L)^3 * 4.2 = 1.7% at a/L = 1/(2 pi);
     # the 10^3 mesh is within 2% of the exact periodic value (previous test)
-    assert fe == pytest.approx(exact_o[0, 2] * 8 * np.pi * MU, rel=2.5e-2)
+    check_close("FE single sphere: rotation Omega 8 pi mu a^3 / T, periodic L = 2 pi a", fe,
+                exact_o[0, 2] * 8 * np.pi * MU, rtol=2.5e-2,
+                reference="exact periodic FCM (Fourier sums); 1 - (4 pi/3)(a/L)^3",
+                tolerance_from="P2 on 10^3 cells: Omega converges at rate 3, 2% at h/sigma' = 2.4")
     assert fe == pytest.approx(1.0, abs=5e-2)
 
 
@@ -170,7 +180,9 @@ def test_shear_stresslet_and_disturbance():
     # exact periodic FCM vs the unbounded rigid sphere: the lattice lowers S by 1.2% at a/L = 0.16
     assert s_exact[0, 1] == pytest.approx(s_unbounded[0, 1], rel=0.02)
     # FE on 8^3 (h/sigma' = 3) vs the exact periodic stresslet: filtered gradients, ~2% mesh error
-    np.testing.assert_allclose(res.stresslet, s_exact[None], atol=3e-2 * s_exact[0, 1])
+    check_close("FE sphere in shear: stresslet S_xy", res.stresslet[0], s_exact, atol=3e-2 * s_exact[0, 1],
+                reference="exact periodic FCM; (20/3) pi mu a^3 E unbounded",
+                tolerance_from="filtered gradients on 8^3 P2 cells: ~2% mesh error")
     # free sphere: it translates with the local fluid and rotates at -rate/2
     np.testing.assert_allclose(res.velocity, 0.0, atol=2e-3 * rate * a)
     assert res.angular_velocity[0, 2] == pytest.approx(-0.5 * rate, abs=2e-2 * rate)
@@ -189,7 +201,9 @@ def test_shear_stresslet_and_disturbance():
     # fcm_analytic).  The sampled P2 field on 8^3 cells adds a pointwise error measured at 7%
     # (1.25 a) to 3% (2.5 a) against the exact periodic field: bound 12% overall, 5% beyond 2a.
     err = np.linalg.norm(fe - (analytic + image), axis=1) / np.linalg.norm(analytic, axis=1)
-    assert err.max() < 0.12, err
+    check_bound("FE sphere in shear: disturbance along the extensional axis, r >= 1.25a", err.max(), below=0.12,
+                reference="eq 2-24 (rigid sphere in pure strain) + periodic images",
+                tolerance_from="FCM vs eq 2-24 2% (fig 2-3b) + sampled P2 field 7% at 1.25a on 8^3")
     assert err[dist >= 2.0].max() < 0.05, err
     free = fa.fcm_stresslet_field(x, s_unbounded, sd, MU)
     assert np.max(np.linalg.norm(free - analytic, axis=1) / np.linalg.norm(analytic, axis=1)) < 0.02
@@ -263,7 +277,9 @@ def test_wall_stress_of_force_free_rigid_spheres_is_their_stresslet_stress(couet
     wall = mu * gamma + be.wall_shear_stress()
     particle = res.stresslet[:, 0, 1].sum() / np.prod(COUETTE)
     assert particle > 0.02 * mu * gamma  # a real particle stress is being measured
-    assert wall.mean() - mu * gamma == pytest.approx(particle, rel=1e-5)
+    check_close("FE Couette: wall shear stress - mu gamma = particle stresslet stress", wall.mean() - mu * gamma,
+                particle, rtol=1e-5, reference="eq 2-56 (Batchelor's particle stress) from the stresslets",
+                tolerance_from="exact identity of the weak form; solver rtol 1e-10")
     assert abs(wall[0] - wall[1]) > 1e-3 * particle  # this configuration drives a net flux
 
 

@@ -17,6 +17,7 @@ from dolfinx import fem  # noqa: E402
 from fcmfem import forcing  # noqa: E402
 from fcmfem.mobility import mobility_matrix  # noqa: E402
 from fcmfem.fem import FEMBackend, wall_mass_fraction  # noqa: E402
+from validation import check_bound, check_close  # noqa: E402
 
 L = 2 * np.pi
 
@@ -162,7 +163,9 @@ def test_periodic_mobility_is_symmetric(periodic_lu):
     pos = np.array([[1.0, 1.2, 3.0], [4.1, 5.8, 2.2]])
     m = mobility_matrix(periodic_lu, pos, np.array([1.0, 0.8]))
     # spreading and filtering are exact adjoints and the factorisation is exact to rounding
-    np.testing.assert_allclose(m, m.T, atol=1e-10 * np.abs(m).max())
+    check_bound("FE periodic mobility matrix: asymmetry |M - M^T| / |M|", np.abs(m - m.T).max() / np.abs(m).max(),
+                below=1e-10, reference="reciprocity: the FCM mobility is symmetric",
+                tolerance_from="adjoint spreading/filtering and an exact LU to rounding")
     assert np.all(np.linalg.eigvalsh(0.5 * (m + m.T)) > 0)  # dissipation is positive
 
 
@@ -195,7 +198,8 @@ def test_couette_linear_profile_is_exact(couette_iterative):
     expected = np.zeros_like(pts)
     expected[:, 0] = rate * (pts[:, 1] - 0.5 * be.size[1])
     # exact up to the MINRES tolerance (rtol 1e-11 on the lifted system)
-    np.testing.assert_allclose(u, expected, atol=1e-8 * rate * be.size[1])
+    check_close("FE Couette: linear profile without particles", u, expected, atol=1e-8 * rate * be.size[1],
+                reference="Couette flow (exact in P2)", tolerance_from="MINRES rtol 1e-11")
 
 
 def test_couette_without_particle_forcing_has_no_disturbance(couette_iterative):

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from conftest import Box, all_pairs
+from validation import check_close  # noqa: E402
 
 from fcmfem.interactions import (
     Lubrication,
@@ -350,11 +351,16 @@ def test_lubricated_spectral_fcm_pair_gives_the_exact_two_sphere_resistance():
         gamma = 2 * 0.2 / (6 * np.pi * mu * a * ((plain.velocity[0] - plain.velocity[1]) @ direction))
         # measured 0.04% (axial), 0.18% (tangential) off the polynomial fits; periodic images
         # and grid resolution give up to 0.8% at a 12a box, so 1%
-        assert gamma == pytest.approx(float(table[k]), rel=0.01)
+        check_close(f"spectral FCM pair at gap 0.1a: {('axial', 'tangential')[k]} resistance", gamma,
+                    float(table[k]), rtol=0.01, reference="thesis table 2-5 (FCM pair resistance fits)",
+                    tolerance_from="periodic images and grid: up to 0.8% at a 12a box")
         lub = lubricated_mobility(mobility, box, x, a, mu, f, None, 2.2, dipole="stresslet")
         du = (lub.mobility.velocity[0] - lub.mobility.velocity[1]) @ direction
         # FCM's own deviation from table 2-5 carries over, diluted by gamma/exact: 1%
-        assert 2 * 0.2 / (6 * np.pi * mu * a * du) == pytest.approx(float(exact[k]), rel=0.01)
+        check_close(f"lubricated FCM pair at gap 0.1a: {('axial', 'tangential')[k]} resistance",
+                    2 * 0.2 / (6 * np.pi * mu * a * du), float(exact[k]), rtol=0.01,
+                    reference="exact two-sphere resistance, thesis table 2-4 (Jeffrey & Onishi)",
+                    tolerance_from="FCM's 1% deviation from table 2-5, diluted")
 
 
 def test_thesis_barrier_in_scene_units_keeps_its_dimensionless_strength():

@@ -27,6 +27,7 @@ from benchmarks.pair_trajectories import relative_trajectory
 from fcmfem.mobility import ShearFlow, solve_mobility
 from fcmfem.spectral import SpectralBackend
 from fcmfem.theory import batchelor_green_ABC
+from validation import check_bound, check_close  # noqa: E402
 
 A_RADIUS, MU, GAMMA = 1.0, 1.0, 1.0
 #: boxes (side / a, grid points) with the same spacing dx = 0.417a: sigma/dx = 1.35,
@@ -143,7 +144,7 @@ def test_B_is_the_finite_size_r5_term(abc_table):
     value minus twice its change from 20a, if they decay as slowly as 1/L), then B r^p is fitted
     over r = 2.5 .. 4a, where B is at least ten times its image correction.  Asserted: the
     exponent p within 0.5 of 5 (a wrong order, r^-3 or r^-7, is 2 away) and the coefficient
-    within 15% of 16/3 (measured: p = 5.06, coefficient 4.9, -8%; fig 2-5 shows FCM within
+    within 15% of 16/3 (measured: p = 5.08, coefficient 4.63, -13%; fig 2-5 shows FCM within
     plotting accuracy of the exact B from gaps of 0.25a).
     """
     (small, _), (large, _) = BOXES
@@ -152,9 +153,12 @@ def test_B_is_the_finite_size_r5_term(abc_table):
                                                                    - abc_table[large, "flow (0 deg)", r]["B"])
                   for r in rs])
     slope, intercept = np.polyfit(np.log(rs), np.log(b), 1)
-    assert abs(-slope - 5.0) < 0.5, slope
+    ref = "Batchelor & Green 1972: B = 16/(3 r^5) far field (eq 2-29)"
+    check_close("FCM pair in shear: decay exponent of B(r)", -slope, 5.0, atol=0.5, reference=ref,
+                tolerance_from="wrong orders (3 or 7) are 2 away; fitted over r = 2.5..4a")
     coefficient = float(np.exp(np.mean(np.log(b) + 5.0 * np.log(rs))))
-    assert abs(coefficient / (16.0 / 3.0) - 1.0) < 0.15, coefficient
+    check_close("FCM pair in shear: r^-5 coefficient of B", coefficient, 16.0 / 3.0, rtol=0.15, reference=ref,
+                tolerance_from="FCM's Gaussian finite-size terms vs exact B at r <= 4a (fig 2-5)")
 
 
 def test_oblique_orientation_gives_the_same_functions(abc_table):

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import Box, all_pairs
+from validation import check_close  # noqa: E402
 
 from fcmfem.interactions import RepulsionBarrier, repulsion_forces
 from fcmfem.stats import (
@@ -263,7 +264,8 @@ def test_einstein_from_this_projects_fcm_stresslets():
                          ShearFlow(gamma, L / 2), "stresslet", rtol=1e-8)
     phi = 4 / 3 * np.pi * a**3 / L**3
     mu_eff = effective_viscosity(res.stresslet.sum(axis=0), None, L**3, mu, gamma)
-    assert (mu_eff - 1) / (2.5 * phi) == pytest.approx(1.0, rel=0.01)
+    check_close("spectral FCM stresslet -> Einstein viscosity (eq 2-56), phi = 0.24%", (mu_eff - 1) / (2.5 * phi),
+                1.0, rtol=0.01, reference="Einstein 1906: 2.5 phi", tolerance_from="lattice O(phi) + grid: 0.2%")
 
 
 def test_repulsion_on_compressional_axis_raises_the_viscosity():

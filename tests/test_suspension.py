@@ -5,6 +5,7 @@ import pytest
 
 from benchmarks.static_suspensions import scene_for
 from fcmfem.fcm_run import run_fcm_static_samples
+from validation import check_close  # noqa: E402
 
 
 def static_stats(phi, count, samples):
@@ -16,7 +17,9 @@ def test_einstein_viscosity_at_one_percent():
     """One rigid sphere per periodic cell at phi = 1%: mu_eff = 1 + 2.5 phi + O(phi^(5/3))."""
     st = static_stats(0.01, 1, 1)
     # the lattice correction O(phi^(5/3)) = 5e-4 is 2% of the Einstein term 2.5 phi = 0.025
-    assert st["effective_viscosity"] - 1 == pytest.approx(2.5 * 0.01, rel=0.05)
+    check_close("spectral: Einstein viscosity, one sphere per cell at phi = 0.01", st["effective_viscosity"] - 1,
+                2.5 * 0.01, rtol=0.05, reference="Einstein 1906: 2.5 phi",
+                tolerance_from="lattice correction O(phi^(5/3)) = 2% of 2.5 phi")
 
 
 @pytest.fixture(scope="module")

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from fcmfem import theory
+from validation import check_close  # noqa: E402
 
 
 def test_g0_forms_and_dilute_limit():
@@ -169,7 +170,9 @@ def test_inelastic_quartic_solves_the_moment_equations(St, phi, e):
 
     T = theory.inelastic_temperature(St, phi, e) if e < 1 else theory.ignited_temperature(St, phi)
     root = fsolve(moment_residual, [1.05 * math.sqrt(T), -0.1, -0.1], args=(St, phi, e), xtol=1e-13)
-    assert root[0] ** 2 == pytest.approx(T, rel=1e-9)
+    check_close(f"eq 3-37 quartic, St = {St}, phi = {phi}, e = {e}: granular temperature", T, root[0] ** 2,
+                rtol=1e-9, reference="root-finder on the unreduced moment equations 3-32..3-34",
+                tolerance_from="round-off of fsolve at xtol 1e-13")
     a = theory.anisotropy(St, phi, T, e)
     assert root[1] == pytest.approx(a[1, 1], rel=1e-9, abs=1e-12)
     assert root[2] == pytest.approx(a[0, 1], rel=1e-9, abs=1e-12)

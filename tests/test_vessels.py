@@ -22,6 +22,7 @@ from fcmfem import theory  # noqa: E402
 from fcmfem.fem import FEMBackend, shapes  # noqa: E402
 from fcmfem.mobility import background_flow, solve_mobility  # noqa: E402
 from fcmfem.vessels import Annulus, MeshDomain, Pipe  # noqa: E402
+from validation import check_bound, check_close  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -69,7 +70,8 @@ def test_pipe_reproduces_poiseuille_at_second_order(cache):
         wall.append(be.wall_loads(background=True)["wall"]["force"][0])
         be.close()
     # the inscribed polygonal wall moves the no-slip condition inwards by O(h^2/R): rate 2
-    assert fitted_rate(hs, errs) > 1.6, errs
+    check_bound("pipe: Poiseuille flow, convergence rate in h", fitted_rate(hs, errs), above=1.6,
+                reference="Poiseuille profile (exact)", tolerance_from="polygonal wall O(h^2/R): rate 2")
     assert errs[-1] < 5e-3, errs
     # the wall carries the pressure drop of the imposed flow: 8 pi mu U L (Poiseuille)
     exact_force = 8 * np.pi * dom.mean_velocity * dom.length
@@ -95,7 +97,9 @@ def test_annulus_reproduces_the_couette_flow_and_its_torque(cache):
     assert errs[-1] < 3e-3, errs
     # the torque of the true traction on each cylinder, -/+ 4 pi mu B H, to O(h^2) of the
     # polygonal radii (measured 0.3% at h = 0.7): 1% here; the two cylinders balance
-    assert abs(t_in[-1] / torque - 1) < 1e-2 and abs(t_out[-1] / -torque - 1) < 1e-2, (t_in, t_out, torque)
+    check_close("annulus 4/8: inner cylinder torque", t_in[-1], torque, rtol=1e-2,
+                reference="Couette torque -4 pi mu B H (exact)", tolerance_from="O(h^2) polygonal radii, 0.3% at h = 0.7")
+    assert abs(t_out[-1] / -torque - 1) < 1e-2, (t_in, t_out, torque)
     assert abs(t_in[-1] + t_out[-1]) < 1e-2 * abs(torque)
 
 
@@ -111,7 +115,8 @@ def test_sphere_on_the_axis_of_a_sealed_pipe_follows_bohlin(cache, lam):
     # the issue's bound, 2%; measured -0.35% (lam 0.2) and -0.7% (0.3): FCM's Gaussian differs
     # from a rigid sphere at O(lam^3) in the wall reflection, and the mesh adds O(h^2).
     # Images one period away (3R) are screened by the wall, as exp(-4.5 x / R).
-    assert abs(ratio / theory.bohlin_pipe_mobility(lam) - 1) < 0.02, ratio
+    check_close(f"pipe: sphere on the axis, mobility at a/R = {lam}", ratio, theory.bohlin_pipe_mobility(lam),
+                rtol=0.02, reference="Bohlin 1960 series", tolerance_from="FCM vs rigid sphere O(lam^3) + mesh O(h^2)")
     assert abs(ratio / theory.haberman_sayre_pipe_mobility(lam) - 1) < 0.02, ratio
     # on the axis, symmetry leaves no sideways drift and no spin (to the MINRES tolerance)
     assert np.abs(m.velocity[0, 1:]).max() < 1e-4 * m.velocity[0, 0]
@@ -128,7 +133,9 @@ def test_sphere_at_the_centre_of_a_spherical_container(cache, tmp_path):
     m = be.solve(np.zeros((1, 3)), np.array([a]), np.array([[0.0, 0.0, 1.0]]), None)
     ratio = m.velocity[0, 2] * 6 * np.pi * a
     # the exact concentric-sphere result; 2% as the issue asks (FCM differs at O(lam^3))
-    assert abs(ratio / theory.concentric_sphere_mobility(a / radius) - 1) < 0.02, ratio
+    check_close("spherical container R = 5a: centred sphere mobility", ratio,
+                theory.concentric_sphere_mobility(a / radius), rtol=0.02,
+                reference="concentric spheres (exact, Happel & Brenner)", tolerance_from="FCM vs rigid sphere O(lam^3)")
     # the container holds the sphere's whole force (the walls' load balances it to the solve)
     force = be.wall_loads()["wall"]["force"]
     np.testing.assert_allclose(force, [0.0, 0.0, 1.0], atol=2e-3)
@@ -153,7 +160,8 @@ def test_free_sphere_at_mid_gap_moves_and_spins_with_the_flow(cache):
     assert abs(res.velocity[0, 1] / u_theta - 1) < 0.025, (res.velocity[0], u_theta)
     assert abs(res.velocity[0, 0]) < 0.02 * abs(u_theta)  # no radial migration of one sphere at Re = 0
     # the spin follows the local vorticity, (1/2) curl u = A e_z, to the same wall and mesh effects
-    assert abs(res.angular_velocity[0, 2] / A - 1) < 0.03, (res.angular_velocity[0], A)
+    check_close("annulus: free sphere spin at mid-gap", res.angular_velocity[0, 2], A, rtol=0.03,
+                reference="local vorticity (1/2) curl u = A (Couette)", tolerance_from="walls O((a/d)^3) + mesh O(h^2)")
     # and the sphere resists the local strain e_r_theta = -B / r^2 with S = (20/3) pi mu a^3 E,
     # raised by the walls at O((a/d)^3): 5%
     s_rigid = 20.0 / 3.0 * np.pi * a**3 * (-B / r0**2)

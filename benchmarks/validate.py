@@ -1,0 +1,237 @@
+"""`make validate`: regenerate docs/validation.md, the project's one validation report.
+
+What it does, in order:
+
+1. runs the test suite with ``FCMFEM_VALIDATION_LOG`` set, so that every test that compares a
+   measured value with an independent reference (``tests/validation.py``: ``check_close``,
+   ``check_bound``) records the comparison: case, reference, measured, expected, tolerance and
+   where the tolerance comes from, pass/fail, and the test's node id;
+2. runs every study in ``STUDIES`` (each a benchmark command that writes its data under
+   ``docs/data/`` and its figures under ``docs/img/``), unless ``--reuse-data``: then the committed
+   data files are read as they are;
+3. reads each study's data through its ``rows`` function into the same table (a study row whose
+   reference carries no tolerance is reported with pass/fail "reported"), and writes
+   ``docs/validation.md``: a summary, the table, and every study's figures with their commands.
+
+Run:
+    .venv/bin/python benchmarks/validate.py                # everything (see the minutes in STUDIES)
+    .venv/bin/python benchmarks/validate.py --reuse-data   # the tests + the committed study data (~5 min)
+    .venv/bin/python benchmarks/validate.py --only vessels --reuse-data
+
+The page states the machine, the date and the command.  Numbers elsewhere in docs/ come from the
+same studies' data files, so they agree with this page.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "docs" / "data"
+PAGE = ROOT / "docs" / "validation.md"
+
+
+def row(case: str, reference: str, measured, expected=None, tolerance: str = "", passed=None,
+        tolerance_from: str = "", source: str = "") -> dict:
+    """One line of the table; ``passed`` None means the value is reported without a pass/fail claim."""
+    return {"case": case, "reference": reference, "measured": measured, "expected": expected,
+            "tolerance": tolerance, "tolerance_from": tolerance_from, "passed": passed, "test": source}
+
+
+# ----------------------------------------------------------------------------------------------
+# Study adapters: each reads one data file into table rows
+# ----------------------------------------------------------------------------------------------
+
+
+def vessel_rows(d: dict) -> list[dict]:
+    out = []
+    rate = d["poiseuille"]["rate"]
+    out.append(row("pipe: Poiseuille flow, velocity convergence rate", "exact Poiseuille profile", rate, 2.0,
+                   ">= 1.6", rate >= 1.6, "polygonal wall O(h^2/R)"))
+    for r in d["bohlin"]["rows"]:
+        out.append(row(f"pipe: sphere on the axis, a/R = {r['lambda']}, h_sphere = {r['h_sphere']}", "Bohlin 1960", r["fcm"], r["bohlin"],
+                       "2% rel", abs(r["error"]) <= 0.02, "FCM vs rigid sphere O(lambda^3) + mesh"))
+    for r in d["container"]["rows"]:
+        out.append(row(f"spherical container: centred sphere, a/R = {r['lambda']}", "concentric spheres (exact)",
+                       r["fcm"], r["exact"], "2% rel", abs(r["error"]) <= 0.02, "FCM vs rigid sphere O(lambda^3)"))
+    c = d["couette"]["rows"][-1]
+    out.append(row(f"annulus: inner torque at h = {c['h']}", "-4 pi mu B H (exact)", c["inner_torque_error"], 0.0,
+                   "1% rel", abs(c["inner_torque_error"]) <= 0.01, "O(h^2) polygonal radii"))
+    return out
+
+
+def sedimentation_rows(d: dict) -> list[dict]:
+    out = []
+    for phi, fit in d["box_size_fits"].items():
+        rz = (1 - float(phi)) ** 5.1
+        out.append(row(f"hindered settling U/U0 at phi = {phi}, N -> infinity", "Richardson-Zaki (1 - phi)^5.1 "
+                       "(an experimental correlation)", fit["U_inf"], rz,
+                       f"stderr {fit['U_inf_stderr']:.3f}", None, "no lubrication; reported, not asserted"))
+    return out
+
+
+def inelastic_rows(d: list) -> list[dict]:
+    out = []
+    for r in d:
+        dev_derived = r["T"] / r["derived"] - 1
+        dev_printed = r["T"] / r["printed"] - 1
+        out.append(row(f"DPS granular temperature, St = {r['St']:g}, phi = {r['phi']:g}, e = {r['e']:g}",
+                       "eq 3-37 as derived from 3-32..3-34 (printed form beside)", r["T"], r["derived"],
+                       f"DPS/derived - 1 = {dev_derived:+.1%}, DPS/printed - 1 = {dev_printed:+.1%}",
+                       None if r["phi"] > 0.2 else abs(dev_derived) <= abs(dev_printed) + 2 * r["T_stderr"] / r["T"],
+                       "the form nearer the DPS within 2 stderr (phi <= 0.2; Grad's closure fails above)"))
+    return out
+
+
+def couette_rows(d: dict) -> list[dict]:
+    c, p = d["couette"], d["periodic"]
+    return [row(f"Couette FE vs Lees-Edwards spectral, phi = {d['phi']}: effective viscosity",
+                "spectral Lees-Edwards run of the same suspension", c["effective_viscosity"], p["effective_viscosity"],
+                "reported", None, "walls change the structure near them (docs/couette.md)"),
+            row("Couette FE: wall viscosity = particle stress viscosity", "eq 2-56 vs wall traction",
+                c["wall_viscosity"], c["effective_viscosity"], "reported", None, "sampling of a dynamic run")]
+
+
+@dataclass
+class Study:
+    """A benchmark command whose data file the report reads (``minutes``: its run time here)."""
+
+    name: str
+    command: list[str]
+    data: str
+    rows: Callable[[object], list[dict]]
+    figures: list[str] = field(default_factory=list)
+    page: str = ""
+    minutes: float = 1.0
+
+
+STUDIES = [
+    Study("vessels", ["benchmarks/vessel_study.py"], "vessels.json", vessel_rows, [], "vessels.md", 20),
+    Study("sedimentation", ["benchmarks/sedimentation_study.py", "--seeds", "8", "--count", "128"],
+          "sedimentation.json", sedimentation_rows, ["hindered_settling.png"], "sedimentation.md", 3),
+    Study("inelastic", ["benchmarks/inelastic_study.py"], "inelastic.json", inelastic_rows, [], "dps.md", 10),
+    Study("couette", ["benchmarks/couette_study.py"], "couette_study.json", couette_rows,
+          ["couette_profiles.png", "couette_flow_midplane.png"], "couette.md", 30),
+]
+
+
+# ----------------------------------------------------------------------------------------------
+# Running
+# ----------------------------------------------------------------------------------------------
+
+
+def run_tests(python: str, log: Path, pytest_args: list[str]) -> tuple[int, list[dict]]:
+    """The suite with the validation log on; returns pytest's exit code and the recorded rows."""
+    env = dict(os.environ, **{"FCMFEM_VALIDATION_LOG": str(log)})
+    code = subprocess.run([python, "-m", "pytest", "-q", "-p", "no:cacheprovider", *pytest_args], cwd=ROOT,
+                          env=env).returncode
+    rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()] if log.exists() else []
+    return code, rows
+
+
+def run_study(python: str, study: Study) -> bool:
+    print(f"\n=== study {study.name}: {' '.join(study.command)} (~{study.minutes:g} min)", flush=True)
+    return subprocess.run([python, *study.command], cwd=ROOT).returncode == 0
+
+
+def study_rows(study: Study) -> list[dict]:
+    path = DATA / study.data
+    if not path.exists():
+        return [row(f"{study.name}: no data", "", None, passed=False, source=" ".join(study.command))]
+    rows = study.rows(json.loads(path.read_text()))
+    for r in rows:
+        r["test"] = " ".join(study.command)
+    return rows
+
+
+# ----------------------------------------------------------------------------------------------
+# The page
+# ----------------------------------------------------------------------------------------------
+
+
+def fmt(x) -> str:
+    if x is None:
+        return ""
+    if isinstance(x, float):
+        return f"{x:.4g}"
+    return str(x)
+
+
+def verdict(passed) -> str:
+    return {True: "pass", False: "**FAIL**", None: "reported"}[passed]
+
+
+def table(rows: list[dict]) -> list[str]:
+    lines = ["| case | reference | measured | expected | tolerance (from) | result | command |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        tol = r["tolerance"] + (f" ({r['tolerance_from']})" if r.get("tolerance_from") else "")
+        cmd = r["test"]
+        cmd = f"`pytest {cmd}`" if cmd.startswith("tests/") else f"`{cmd}`"
+        lines.append(f"| {r['case']} | {r['reference']} | {fmt(r['measured'])} | {fmt(r['expected'])} | "
+                     f"{tol.replace('|', '/')} | {verdict(r['passed'])} | {cmd} |")
+    return lines
+
+
+def write_page(test_rows: list[dict], studies: list[Study], code: int, command: str, seconds: float) -> None:
+    srows = [r for s in studies for r in study_rows(s)]
+    rows = test_rows + srows
+    failed = sum(r["passed"] is False for r in rows)
+    lines = [
+        "# Validation report",
+        "",
+        f"Generated by `{command}` on {platform.node()} ({platform.machine()}, {os.cpu_count()} cores), "
+        f"{time.strftime('%Y-%m-%d %H:%M')}, in {seconds / 60:.1f} minutes. Do not edit by hand: rerun the command.",
+        "",
+        f"The test suite exited with code {code} ({'all passed' if code == 0 else 'FAILURES: see the run log'}). "
+        f"{len(test_rows)} comparisons come from the tests (each asserts its tolerance; the tolerance's source is "
+        f"beside it), {len(srows)} from the studies. {failed} failed.",
+        "",
+        "## Every validation case",
+        "",
+        *table(rows),
+        "",
+        "## Studies and their figures",
+        "",
+    ]
+    for s in studies:
+        lines += [f"### {s.name}", "", f"Command: `.venv/bin/python {' '.join(s.command)}` (about {s.minutes:g} "
+                  f"minutes here); data `docs/data/{s.data}`" + (f"; page `docs/{s.page}`." if s.page else "."), ""]
+        lines += [f"![{f}](img/{f})" for f in s.figures if (ROOT / "docs" / "img" / f).exists()]
+        lines.append("")
+    PAGE.write_text("\n".join(lines))
+    print(f"wrote {PAGE.relative_to(ROOT)}: {len(rows)} cases, {failed} failed")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--reuse-data", action="store_true", help="read the committed study data instead of rerunning")
+    ap.add_argument("--only", nargs="*", help="studies to include (default: all)")
+    ap.add_argument("--pytest", nargs=argparse.REMAINDER, default=[], help="extra pytest arguments (e.g. a file)")
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    python = sys.executable
+    studies = [s for s in STUDIES if not args.only or s.name in args.only]
+    with tempfile.TemporaryDirectory() as tmp:
+        code, test_rows = run_tests(python, Path(tmp) / "cases.jsonl", args.pytest)
+    ok = True
+    if not args.reuse_data:
+        ok = all([run_study(python, s) for s in studies])
+    command = "make validate" if not (args.reuse_data or args.only or args.pytest) else \
+        "benchmarks/validate.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    write_page(test_rows, studies, code, command, time.perf_counter() - t0)
+    return 0 if code == 0 and ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
