@@ -27,7 +27,7 @@ from benchmarks.pair_trajectories import relative_trajectory
 from fcmfem.mobility import ShearFlow, solve_mobility
 from fcmfem.spectral import SpectralBackend
 from fcmfem.theory import batchelor_green_ABC
-from validation import check_bound, check_close  # noqa: E402
+from validation import check_close  # noqa: E402
 
 A_RADIUS, MU, GAMMA = 1.0, 1.0, 1.0
 #: boxes (side / a, grid points) with the same spacing dx = 0.417a: sigma/dx = 1.35,
