@@ -13,6 +13,10 @@ test: setup
 bench: setup
 	.venv/bin/python -m benchmarks
 
+# LAMMPS for benchmarks/dps_lammps.py (apt-get; not needed by make test)
+bench-setup: setup
+	@bash scripts/setup-bench.sh
+
 # docs/validation.md: the tests' recorded comparisons and every study (benchmarks/validate.py)
 validate: setup
 	.venv/bin/python benchmarks/validate.py

@@ -5,9 +5,9 @@ System (thesis section 3.4): 4000 spheres of radius a = L/48 in a periodic box L
 random with the ignited-state agitation of eq 3-35 and run for a warm-up before timing, so the
 timed strain units see the steady collision rate.
 
-Reference: LAMMPS soft granular spheres take 5.1 s of wall time per strain unit on one core for
-this system; the target is <= 1 s per strain unit with the same physics (exact drag flights,
-hard-sphere collisions).
+Reference: LAMMPS soft granular spheres took 5.1 s of wall time per strain unit on one core for
+this system (the issue's measurement); benchmarks/dps_lammps.py runs LAMMPS and the DPS side by
+side in one session and is the comparison to quote.
 
 Run:  /usr/bin/python3 benchmarks/bench_dps.py [--quick]
 Prints one table per part; all ratios come from this run.
@@ -62,6 +62,7 @@ def time_strain(box, parts, cfg, warm: float, strain: float) -> dict:
             "psps": n * steps / wall,
             "collisions_per_strain": (res.state.n_collisions - c0) / (steps * dt),
             "steps_per_strain": 1 / dt, "rebuilds": res.timing["rebuilds"], "redone": res.timing["redone_steps"],
+            "relisted": res.timing["relisted"] / steps,
             "T": float(np.mean(res.state.series_T[-5:]) / parts.radii[0] ** 2)}
 
 
@@ -84,6 +85,7 @@ def main() -> None:
     print(f"{'collisions per strain unit':<34}{m['collisions_per_strain']:>14.0f}")
     print(f"{'T/(gamma a)^2 (theory eq 3-35)':<34}{m['T']:>9.2f} ({theory.ignited_temperature(St, phi):.2f})")
     print(f"{'list builds / steps redone':<34}{m['rebuilds']:>9d} / {m['redone']}")
+    print(f"{'spheres re-listed per step':<34}{m['relisted']:>14.0f}")
     print(f"{'speed-up over LAMMPS, wall':<34}{LAMMPS_S_PER_STRAIN / m['wall_per_strain']:>14.1f}")
     print(f"{'speed-up over LAMMPS, CPU':<34}{LAMMPS_S_PER_STRAIN / m['cpu_per_strain']:>14.1f}")
     print("(wall and CPU differ when other processes share the cores; CPU is the one-core cost)")

@@ -36,11 +36,13 @@ the closed form, so f(t + d) >= f + f' d - R A d^2 and the first root of that lo
 safe step towards the first root of f (quadratically convergent, never past it).  A collision
 changes the partners' velocities only; their future contacts are predicted again and the
 queue (a binary heap, with stale entries rejected by per-particle collision counters) goes on.
-Candidates come from a Verlet list built with ``particles.neighbour_pairs`` at cutoff
-2 max(a) + skin; a step after which a pair could have come from beyond the skin (bounded by
-the spheres' peculiar path lengths plus the relative shear motion) is redone with a fresh list,
-so the list never changes the trajectory.  Binary collisions at contact are the thesis's
-hard-sphere model; nothing overlaps at the end of a step.
+Candidates come from per-sphere Verlet lists at cutoff 2 max(a) + skin (``dps_lists``): each
+sphere carries a bound on its own peculiar path since its list was made, only the spheres whose
+bound nears half the skin are re-listed before a step, and a step after which a pair could
+have come from beyond the skin (the two largest bounds plus the relative shear motion reach the
+skin) is redone with the offenders re-listed, so the lists never change the trajectory.
+Binary collisions at contact are the thesis's hard-sphere model; nothing overlaps at the end
+of a step.
 
 Thesis misprint: eq 3-40 as printed moves the spheres towards each other.  From momentum
 conservation and g'.k = -e g.k (g = v_B - v_A, k from A to B, g.k < 0 on impact) the rebound is
@@ -69,9 +71,10 @@ import numpy as np
 
 from . import theory
 from .domains import Domain, PeriodicBox, reduce_offset
-from .dps_kernels import adjacency, step_kernel
+from .dps_kernels import step_kernel
 from .encounters import count_repeats, repeat_window
-from .particles import Particles, neighbour_pairs, overlaps
+from .dps_lists import VerletLists
+from .particles import Particles, overlaps
 from .placement import random_positions
 from .stats import covariance, granular_temperature, velocity_fluctuations
 from .stats.diffusion import diffusivity
@@ -299,7 +302,8 @@ class DPSResult:
 
     state:      the final DPSState (pass it back to ``simulate`` to continue)
     statistics: the docs/contract.md statistics (numpy arrays, floats, None)
-    timing:     wall_s, steps, particle_steps_per_s, rebuilds, redone_steps
+    timing:     wall_s, steps, particle_steps_per_s, rebuilds (full list builds), relisted (spheres
+                re-listed one by one), redone_steps
     warnings:   what the run noticed about its own validity
     collision_log: dict t (K,), i (K,), j (K,) when config.record_collisions, else None
     """
@@ -476,59 +480,6 @@ def initial_state(domain: Domain, particles: Particles, config: DPSConfig) -> DP
                     skin=config.skin * float(particles.radii.max()), offset=float(domain.offset))
 
 
-def _domain_at(domain: Domain, offset: float) -> Domain:
-    if isinstance(domain, PeriodicBox):
-        return dataclasses.replace(domain, offset=offset)
-    return domain
-
-
-class _PairList:
-    """Verlet list of candidate pairs with the bookkeeping that proves it still covers all contacts."""
-
-    def __init__(self, domain: Domain, radii: np.ndarray, mode: str) -> None:
-        self.domain = domain
-        self.radii = radii
-        self.mode = mode
-        self.rebuilds = 0
-        self.built_at = -1
-
-    def build(self, state: DPSState) -> None:
-        n = state.positions.shape[0]
-        self.cutoff = 2.0 * float(self.radii.max()) + state.skin
-        usable = self.mode == "cells"
-        if usable:
-            half = 0.5 * np.asarray(self.domain.size)[[0, 2] if self.domain.walls else [0, 1, 2]]
-            usable = self.cutoff < half.min()
-        if usable:
-            pi, pj, _ = neighbour_pairs(_domain_at(self.domain, state.offset), state.positions, self.cutoff)
-        else:
-            pi, pj = np.triu_indices(n, k=1)
-        self.pi = np.ascontiguousarray(pi, dtype=np.int64)
-        self.pj = np.ascontiguousarray(pj, dtype=np.int64)
-        self.ptr, self.idx = adjacency(n, self.pi, self.pj)
-        self.path = np.zeros(n)
-        self.t_build = state.time
-        self.covers_all = not usable
-        self.rebuilds += 1
-        self.built_at = state.step
-
-    def bound(self, time: float) -> float:
-        """Upper bound on how far any pair can have moved relative to the other since the build.
-
-        |r(t) - r(t1)| <= path_i + path_j + |gamma| R (t - t1) while |r| <= R = cutoff (the
-        relative velocity is the peculiar-velocity difference plus gamma r_y e_x); path_i + path_j
-        is bounded by the two largest peculiar path lengths.
-        """
-        if self.covers_all:
-            return 0.0
-        two = np.partition(self.path, -2)[-2:] if self.path.size > 1 else np.append(self.path, 0.0)
-        return float(two.sum()) + abs(self.domain.shear_rate) * self.cutoff * (time - self.t_build)
-
-    def still_valid(self, time: float, skin: float) -> bool:
-        """True if no pair outside the list at build time can have reached contact by ``time``."""
-        return self.bound(time) < skin
-
-
 def simulate(
     domain: Domain,
     particles: Particles,
@@ -560,7 +511,7 @@ def simulate(
     gam = float(domain.shear_rate)
     lx, ly, lz = (float(s) for s in domain.size)
     walls = bool(domain.walls)
-    pairs = _PairList(domain, radii, config.neighbour_search)
+    lists = VerletLists(domain, radii, config.neighbour_search)
     log_t, log_i, log_j = np.empty(256), np.empty(256, dtype=np.int64), np.empty(256, dtype=np.int64)
     logs: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     warnings: list[str] = []
@@ -581,39 +532,35 @@ def simulate(
     steps0 = state.step
     if state.step == 0 and state.series_t.size == 0:
         _notify(on_sample, state, _sample(state, domain, masses, config))
-    pairs.build(state)
-    growth = 0.0  # increase of pairs.bound over the last step
+    lists.build(state.positions, state.offset, state.time, state.skin)
     while state.step < steps:
-        before = pairs.bound(state.time)
-        if before + 1.5 * growth >= state.skin:
-            # rebuilding ahead of time is cheaper than redoing a step
-            pairs.build(state)
-            before = 0.0
-        backup = (state.positions.copy(), state.velocities.copy(), state.displacement.copy())
+        lists.refresh(state.positions, state.velocities, state.offset, state.time, state.dt)
+        backup = (state.positions.copy(), state.velocities.copy(), state.displacement.copy(), lists.path.copy())
         while True:
             virial = np.zeros((3, 3))
             wall_imp = np.zeros((2, 3))
             ncoll, nwall, log_t, log_i, log_j, nlog, status = step_kernel(
-                state.positions, state.velocities, radii, masses, pairs.ptr, pairs.idx, pairs.pi, pairs.pj,
+                state.positions, state.velocities, radii, masses, lists.nb, lists.count,
                 state.dt, inv_tau, gam, lx, ly, lz, state.offset, walls, e_pp, e_pw, v_el,
-                pairs.path, state.displacement, virial, wall_imp, log_t, log_i, log_j,
+                lists.path, state.displacement, virial, wall_imp, log_t, log_i, log_j,
                 True, max_events)
             if status != 0:
                 raise RuntimeError(f"dps: more than {max_events} collisions in step {state.step} "
                                    "(inelastic collapse or dense clustering); lower dt or raise restitution")
-            if pairs.still_valid(state.time + state.dt, state.skin):
+            offset_end = reduce_offset(state.offset + gam * ly * state.dt, lx) if not walls else 0.0
+            if lists.step_is_safe(state.positions, offset_end, state.time + state.dt, state.dt, backup[3]):
                 break
-            # a contact may have come from outside the list: redo the step with a fresh one
+            # a contact may have come from outside the lists: redo the step with the offenders re-listed
             redone += 1
-            np.copyto(state.positions, backup[0])
-            np.copyto(state.velocities, backup[1])
-            np.copyto(state.displacement, backup[2])
-            if pairs.built_at == state.step:
+            offenders = lists.offenders(state.time + state.dt, state.time)
+            for array, saved in zip((state.positions, state.velocities, state.displacement, lists.path), backup):
+                np.copyto(array, saved)
+            if offenders.size:
+                lists.relist_at(state.positions, state.offset, state.time, offenders)
+            else:
                 state.skin *= 2.0
                 logger.info("dps: skin raised to %g (one step moves more than the old skin)", state.skin)
-            pairs.build(state)
-            before = 0.0
-        growth = pairs.bound(state.time + state.dt) - before
+                lists.build(state.positions, state.offset, state.time, state.skin)
         state.step += 1
         state.time = state.step * state.dt
         state.offset = reduce_offset(state.offset + gam * ly * state.dt, lx) if not walls else 0.0
@@ -642,7 +589,8 @@ def simulate(
         if T > 0 and stats["collision_time"] > 0.1 * ly / math.sqrt(T):
             warnings.append("eq 3-44: collision time not << Ly/sqrt(T); Lees-Edwards crossings may add agitation")
     timing = {"wall_s": wall, "steps": done, "particle_steps_per_s": done * radii.size / wall if wall > 0 else None,
-              "rebuilds": pairs.rebuilds, "redone_steps": redone, "dt": state.dt}
+              "rebuilds": lists.builds, "relisted": lists.relisted, "redone_steps": redone,
+              "dt": state.dt}
     log = None
     if config.record_collisions:
         if logs:
@@ -650,8 +598,8 @@ def simulate(
                    "j": np.concatenate([l[2] for l in logs])}
         else:
             log = {"t": np.zeros(0), "i": np.zeros(0, dtype=np.int64), "j": np.zeros(0, dtype=np.int64)}
-    logger.info("dps: %d steps of %d spheres in %.2f s (%d collisions, %d list builds, %d steps redone)",
-                done, radii.size, wall, state.n_collisions, pairs.rebuilds, redone)
+    logger.info("dps: %d steps of %d spheres in %.2f s (%d collisions, %d list builds, %d spheres re-listed, "
+                "%d steps redone)", done, radii.size, wall, state.n_collisions, lists.builds, lists.relisted, redone)
     return DPSResult(state=state, statistics=stats, timing=timing, warnings=warnings, collision_log=log)
 
 

@@ -258,35 +258,17 @@ def _heap_grow(ht, hp):
     return nt, npay
 
 
-@numba.njit(cache=True)
-def adjacency(n, pair_i, pair_j):
-    """CSR neighbour lists (ptr (n+1,), idx (2P,)) of a symmetric pair list."""
-    count = np.zeros(n + 1, dtype=np.int64)
-    for k in range(pair_i.size):
-        count[pair_i[k] + 1] += 1
-        count[pair_j[k] + 1] += 1
-    ptr = np.cumsum(count)
-    fill = ptr[:-1].copy()
-    idx = np.empty(2 * pair_i.size, dtype=np.int64)
-    for k in range(pair_i.size):
-        idx[fill[pair_i[k]]] = pair_j[k]
-        fill[pair_i[k]] += 1
-        idx[fill[pair_j[k]]] = pair_i[k]
-        fill[pair_j[k]] += 1
-    return ptr, idx
-
-
 # ----------------------------------------------------------------------------------------
 # One time step (numba)
 # ----------------------------------------------------------------------------------------
 @numba.njit(cache=True)
-def _predict_partners(p, t, dt, pos, vel, loc_t, radii, cnt, nb_ptr, nb_idx, skip,
+def _predict_partners(p, t, dt, pos, vel, loc_t, radii, cnt, nb, nb_count, skip,
                       inv_tau, gam, yc, lx, ly, lz, offset0, periodic_y, walls, ht, hp, size):
     """Queue the first contacts of particle p (with its neighbours and the walls) after time t."""
     offset_t = offset0 + gam * ly * t
     horizon = dt - t
-    for k in range(nb_ptr[p], nb_ptr[p + 1]):
-        q = nb_idx[k]
+    for k in range(nb_count[p]):
+        q = nb[p, k]
         if q == skip:
             continue
         rx, ry, rz, gx, gy, gz = _relative(pos, vel, loc_t, p, q, t, inv_tau, gam, yc,
@@ -343,12 +325,13 @@ def _collide_pair(pos, vel, mass, i, j, e, v_el, gam, lx, ly, lz, offset_t, peri
 
 
 @numba.njit(cache=True)
-def step_kernel(pos, vel, radii, mass, nb_ptr, nb_idx, pair_i, pair_j, dt, inv_tau, gam,
+def step_kernel(pos, vel, radii, mass, nb, nb_count, dt, inv_tau, gam,
                  lx, ly, lz, offset0, walls, e_pp, e_pw, v_el, path, disp, virial, wall_impulse,
                  log_t, log_i, log_j, record, max_events):
     """Advance all particles by dt with every collision in order; positions are wrapped at the end.
 
-    pos, vel (N,3) in place; path (N,) gains peculiar path-length bounds, disp (N,3) the unwrapped
+    nb (N, cap), nb_count (N,): each particle's candidate partners (a symmetric list,
+    ``dps_lists``).  pos, vel (N,3) in place; path (N,) gains peculiar path-length bounds, disp (N,3) the unwrapped
     displacements; virial (3,3) gains sum r (x) J, wall_impulse (2,3) the impulses given to the
     walls.  Returns (collisions, wall collisions, log arrays, log size, status) with status 0 ok,
     1 too many events.
@@ -362,15 +345,18 @@ def step_kernel(pos, vel, radii, mass, nb_ptr, nb_idx, pair_i, pair_j, dt, inv_t
     ht = np.empty(cap)
     hp = np.empty((cap, 4), dtype=np.int64)
     size = 0
-    for k in range(pair_i.size):
-        i, j = pair_i[k], pair_j[k]
-        rx, ry, rz, gx, gy, gz = _relative(pos, vel, loc_t, i, j, 0.0, inv_tau, gam, yc,
-                                           lx, ly, lz, offset0, periodic_y)
-        tc = _first_contact(rx, ry, rz, gx, gy, gz, radii[i] + radii[j], dt, inv_tau, gam)
-        if tc <= dt:
-            if size == ht.size:
-                ht, hp = _heap_grow(ht, hp)
-            size = _heap_push(ht, hp, size, tc, i, j, 0, 0)
+    for i in range(n):
+        for k in range(nb_count[i]):
+            j = nb[i, k]
+            if j < i:
+                continue  # each pair once, as (i, j) with i < j
+            rx, ry, rz, gx, gy, gz = _relative(pos, vel, loc_t, i, j, 0.0, inv_tau, gam, yc,
+                                               lx, ly, lz, offset0, periodic_y)
+            tc = _first_contact(rx, ry, rz, gx, gy, gz, radii[i] + radii[j], dt, inv_tau, gam)
+            if tc <= dt:
+                if size == ht.size:
+                    ht, hp = _heap_grow(ht, hp)
+                size = _heap_push(ht, hp, size, tc, i, j, 0, 0)
     if walls:
         for p in range(n):
             tw, wall = _wall_contact(pos[p, 1], vel[p, 1], radii[p], ly, dt, inv_tau)
@@ -415,11 +401,11 @@ def step_kernel(pos, vel, radii, mass, nb_ptr, nb_idx, pair_i, pair_j, dt, inv_t
             log_i[nlog] = min(i, j) if j >= 0 else i
             log_j[nlog] = max(i, j) if j >= 0 else j
             nlog += 1
-        ht, hp, size = _predict_partners(i, t, dt, pos, vel, loc_t, radii, cnt, nb_ptr, nb_idx, -1,
+        ht, hp, size = _predict_partners(i, t, dt, pos, vel, loc_t, radii, cnt, nb, nb_count, -1,
                                          inv_tau, gam, yc, lx, ly, lz, offset0, periodic_y, walls,
                                          ht, hp, size)
         if j >= 0:
-            ht, hp, size = _predict_partners(j, t, dt, pos, vel, loc_t, radii, cnt, nb_ptr, nb_idx, i,
+            ht, hp, size = _predict_partners(j, t, dt, pos, vel, loc_t, radii, cnt, nb, nb_count, i,
                                              inv_tau, gam, yc, lx, ly, lz, offset0, periodic_y, walls,
                                              ht, hp, size)
     for p in range(n):

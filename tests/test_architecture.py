@@ -19,7 +19,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "fcmfem"
 LAYERS: list[list[str]] = [
     ["defaults", "output", "theory", "trajectory"],                    # closed forms, file output
     ["cells", "spectral_kernels"],                                     # numba kernels on plain arrays
-    ["domains", "vessels", "dps_kernels", "encounters"],                             # boxes; pipe, annulus, mesh
+    ["domains", "vessels", "dps_kernels", "dps_lists", "encounters"],                           # boxes; pipe, annulus, mesh
     ["particles"],
     ["placement"],
     ["forcing"],                                                       # Gaussian envelopes, eq 2-6, 2-9

@@ -5,6 +5,7 @@ Enskog/Carnahan-Starling collisional pressure."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -233,9 +234,9 @@ def test_cell_list_detection_equals_all_pairs_with_lees_edwards():
     for mode in ("cells", "all"):
         cfg = dps.DPSConfig(relaxation_time=3.0, dt=0.01, neighbour_search=mode, record_collisions=True, skin=0.3)
         res = dps.simulate(box, parts, cfg, steps=250, sample_every=50)
-        logs.append((res.collision_log, res.state.positions.copy(), res.timing["rebuilds"]))
-    (a, pa, rebuilds), (b, pb, _) = logs
-    assert rebuilds > 3  # the list was rebuilt, so Lees-Edwards crossings and rebuilds were exercised
+        logs.append((res.collision_log, res.state.positions.copy(), res.timing["relisted"]))
+    (a, pa, relisted), (b, pb, _) = logs
+    assert relisted > 3 * 160  # lists were remade, so Lees-Edwards crossings and re-listing were exercised
     assert len(a["t"]) > 200
     np.testing.assert_array_equal(a["i"], b["i"])
     np.testing.assert_array_equal(a["j"], b["j"])
@@ -504,3 +505,103 @@ def test_inelastic_dps_decides_the_quartic():
     T = res.statistics["granular_temperature"]
     assert abs(T / theory.inelastic_temperature(St, phi, e) - 1) < 0.08, T
     assert abs(T / t_printed - 1) > 0.10, (T, t_printed)
+
+
+def test_per_sphere_lists_never_miss_a_contact_in_a_hot_dense_run():
+    """Per-sphere Verlet bounds (dps_lists) against all pairs: phi = 0.3, agitation far above the
+    shear's, a thin skin, so spheres are re-listed one by one every few steps, collisions speed
+    spheres past half the skin (the step check ``could_have_missed`` runs) and some steps are
+    redone.  Exactness means the same collisions in the same order at the same times, and the
+    same final state, bit for bit (the lists only choose which pairs are examined)."""
+    box, parts = _gas(220, 0.3, seed=11, shear=1.0, T0=4.0)
+    runs = {}
+    for mode in ("cells", "all"):
+        cfg = dps.DPSConfig(relaxation_time=2.0, dt=0.02, neighbour_search=mode, record_collisions=True, skin=0.25)
+        runs[mode] = dps.simulate(box, parts, cfg, steps=120, sample_every=60)
+    cells, full = runs["cells"], runs["all"]
+    assert cells.timing["relisted"] > 5 * 220 and cells.timing["rebuilds"] <= 3
+    assert len(cells.collision_log["t"]) > 2000
+    for key in ("i", "j", "t"):
+        np.testing.assert_array_equal(cells.collision_log[key], full.collision_log[key])
+    np.testing.assert_array_equal(cells.state.positions, full.state.positions)
+    np.testing.assert_array_equal(cells.state.velocities, full.state.velocities)
+
+
+def test_relisting_keeps_lists_symmetric_and_complete():
+    """After re-listing a subset, every pair within the cutoff is listed (against brute force) and
+    the lists are symmetric without repeats."""
+    from fcmfem.dps_lists import VerletLists
+    from fcmfem.particles import brute_force_pairs
+
+    box, parts = _gas(300, 0.2, seed=2, shear=1.0, T0=1.0)
+    box = dataclasses.replace(box, offset=0.37 * box.size[0])
+    pos, _ = box.wrap(parts.positions)
+    lists = VerletLists(box, parts.radii, "cells")
+    lists.build(pos, box.offset, 0.0, 0.5)
+    rng = np.random.default_rng(0)
+    moved = pos + rng.normal(scale=0.2, size=pos.shape)
+    moved, _ = box.wrap(moved)
+    lists.relist_at(moved, box.offset, 1.0, np.arange(0, 300, 3, dtype=np.int64))
+    listed = {(p, int(q)) for p in range(300) for q in lists.nb[p, : lists.count[p]]}
+    assert all((q, p) in listed for p, q in listed)  # symmetric
+    assert sum(lists.count) == len(listed)  # no repeats
+    # every re-listed sphere has all partners within the cutoff at the new positions
+    i, j, _ = brute_force_pairs(box, moved, lists.cutoff)
+    for p, q in zip(i, j):
+        if p % 3 == 0 or q % 3 == 0:
+            assert (int(p), int(q)) in listed
+
+
+# ----------------------------------------------------------------------------------------
+# benchmarks/dps_lammps.py: the LAMMPS side (input generation, log parsing, lmp missing)
+# ----------------------------------------------------------------------------------------
+_LAMMPS_LOG = """PHASE warmup
+Step Time v_Tgran v_Txx v_Tyy v_Tzz c_dmin Xy 
+       0            0   0.12642971   0.13706708    0.1266379   0.11558415        1e+20            0 
+    3794          0.5   0.11945489   0.12822404   0.11006432   0.12007631   0.26076267    1.5707963 
+Loop time of 1.25 on 1 procs for 3794 steps with 500 atoms
+
+PHASE production
+Step Time v_Tgran v_Txx v_Tyy v_Tzz c_dmin Xy 
+    3794          0.5   0.11945489   0.12822404   0.11006432   0.12007631   0.26076267   -1.5707963 
+    7588          1.0   0.12000000   0.13000000   0.11000000   0.12000000   0.25900000    1.5707963 
+Loop time of 0.75 on 1 procs for 3794 steps with 500 atoms
+PHASE done
+"""
+
+
+def test_lammps_input_generator_and_log_parser(tmp_path):
+    """The data file LAMMPS reads, the stiffness rule and the log parser of the benchmark."""
+    from benchmarks import dps_lammps as bench
+
+    pos = np.array([[0.1, 0.2, 0.3], [1.0, 1.1, 1.2]])
+    bench.write_lammps_data(tmp_path / "d.lmp", 2.0, pos, -pos, radius=0.05)
+    text = (tmp_path / "d.lmp").read_text()
+    assert "2 atoms" in text and "0.0 2.0 xlo xhi" in text and "0.0 0.0 0.0 xy xz yz" in text
+    assert "1 1 0.1 1.0 0.1 0.2 0.3" in text and "2 -1.0 -1.1 -1.2 0.0 0.0 0.0" in text
+    system = bench.System(500)
+    p = bench.lammps_parameters(system)
+    # a head-on impact at speed g turns (1/2) m_eff g^2 into (1/2) k_n delta^2: delta = OVERLAP a
+    delta = p["impact_speed"] * math.sqrt(0.5 * p["mass"] / p["kn"])
+    assert delta == pytest.approx(bench.OVERLAP * system.radius, rel=1e-12)
+    assert p["steps_per_strain"] % 2 == 0 and p["dt"] <= p["contact_time"] / bench.STEPS_PER_CONTACT
+    cmd = bench.lammps_command("lmp", tmp_path / "d.lmp", tmp_path / "log", system, p, 2, 3)
+    assert cmd[cmd.index("nstrain") + 1] == str(p["steps_per_strain"]) and cmd[cmd.index("prod") + 1] == "3"
+    assert bench.INPUT.exists()
+    phases = bench.parse_lammps_log(_LAMMPS_LOG)
+    assert phases["warmup"]["loop_s"] == [1.25] and phases["production"]["loop_s"] == [0.75]
+    # the row at the flip (step 3794) is the same state before and after: kept once
+    assert phases["warmup"]["thermo"].shape == (2, 8) and phases["production"]["thermo"].shape == (1, 8)
+    assert phases["production"]["thermo"][0, 2] == pytest.approx(0.12)
+
+
+def test_lammps_benchmark_says_lmp_is_missing(tmp_path, monkeypatch, capsys):
+    """Without lmp on PATH the benchmark says so in one line and still runs the DPS."""
+    from benchmarks import dps_lammps as bench
+
+    monkeypatch.setenv("PATH", str(tmp_path))
+    assert bench.find_lmp() is None
+    assert bench.main(["--quick", "--sizes", "60", "--warm", "0", "--prod", "1"]) == 0
+    out = capsys.readouterr().out
+    assert bench.LMP_MISSING in out and "Traceback" not in out
+    assert " dps " in out and " lammps " not in out
