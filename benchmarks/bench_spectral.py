@@ -1,55 +1,58 @@
-"""Cost of one spectral FCM solve against the bare FFTs it needs, at the thesis's scale.
+"""Cost of a spectral FCM solve against the bare FFTs it needs, kernel by kernel and as a user's run sees it.
 
 Scene (thesis section 2-2): 4000 spheres on a 128^3 grid with sigma = 1.5 dx, i.e.
 a = 1.5 sqrt(pi) dx, in a cube of 128 dx: volume fraction 0.15, the thesis's "4000 particles at
 15%".  One solve = spread F and G (eq 2-9), 3 forward real FFTs, the Stokes projection, 3 inverse
-real FFTs, filter V, Omega, E (eqs 2-11, 2-13, 2-14).  The target is a solve within 2x the bare
-FFTs (scipy.fft.rfftn + irfftn of the same (3, n, n, n) array, same worker count) measured in
-the same run.  Positions are uniform random (overlaps do not change the cost).
+real FFTs, filter V, Omega, E (eqs 2-11, 2-13, 2-14).  The yardstick is the bare FFTs
+(scipy.fft.rfftn + irfftn of the same (3, n, n, n) array, same worker count), which the backend
+times itself at construction (``SpectralBackend.bare_fft_s``).
 
 Tables:
-  1. phases of one solve and the ratio to the bare FFTs, for envelope truncations 6 (default),
-     5 and 4 sigma;
-  2. the accuracy each truncation costs: max |error| of V, Omega, E over the particles relative to
-     the RMS of the quantity, against a 9-sigma reference solve of the same scene;
-  3. spreading and filtering time against N on the same grid (linear: flat time per particle).
+  1. phases of one solve at 1 and 2 workers: a first solve (F and G, stencils built) and a
+     rigidity-iteration product (G only, stencils cached), and their ratio to the bare FFTs;
+  2. the accuracy each truncation costs: max |error| of V, Omega, E over the particles relative
+     to the RMS of the quantity, against a 9-sigma reference solve of the same scene (random F
+     and G), for monopole truncations 6 (default), 5, 4 sigma and dipole balls of 6, 6.5, 7 sigma';
+  3. spreading and filtering time against N on the same grid (linear: flat time per particle);
+  4. a user's run: ``fcmfem run benchmarks/spectral_cost.toml`` (a sheared random suspension,
+     phi = 0.15, rigidity iteration) in a subprocess at NUMBA_NUM_THREADS = 1 and 2, reading
+     timing.solve_s / solver.solves and the backend's phases and bare-FFT time from results.json.
 
-Every time is the smallest of several repeats (the machine is shared; the minimum is the least
-disturbed).  Expected run time ~1.5 min (``--quick``: 64^3, 500 particles, ~15 s).
+Every kernel time is the smallest of several repeats (the machine is shared; the minimum is the
+least disturbed); the user's run is one run, as a user would see it.  Writes
+docs/data/spectral_cost.json and docs/img/spectral_cost.png (``--quick``: both under --out).  Expected run time ~3 min
+(``--quick``: 64^3, 500 particles, ~40 s).
 
-Run:  /usr/bin/python3 benchmarks/bench_spectral.py [--quick] [--workers 2]
+Run:  .venv/bin/python benchmarks/bench_spectral.py [--quick]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import os
+import platform
+import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numba
 import numpy as np
-import scipy.fft
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
 
-from fcmfem import defaults, forcing  # noqa: E402
+from fcmfem import defaults  # noqa: E402
 from fcmfem.spectral import SpectralBackend  # noqa: E402
 
 SIGMA_OVER_DX = 1.5
-TRUNCATIONS = (6.0, 5.0, 4.0)
+TRUNCATIONS = ((6.0, None), (5.0, None), (4.0, None), (6.0, 6.0), (6.0, 6.5), (6.0, 7.0))
 REFERENCE_TRUNCATION = 9.0
-
-
-def best_time(fn, repeats: int) -> float:
-    """Smallest wall time of ``repeats`` calls."""
-    best = math.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+WORKERS = (1, 2)
+PHASES = ("stencils", "spread", "forward_fft", "project", "inverse_fft", "filter", "other")
+SCENE = ROOT / "benchmarks" / "spectral_cost.toml"
 
 
 def scene(n_grid: int, count: int, seed: int = 0):
@@ -61,86 +64,174 @@ def scene(n_grid: int, count: int, seed: int = 0):
     return side, radius, pos, rng.normal(size=(count, 3)), rng.normal(size=(count, 3, 3))
 
 
-def bare_fft_time(n_grid: int, workers: int, repeats: int) -> float:
-    """3 forward + 3 inverse real FFTs of n^3, as the solve calls them."""
-    x = np.random.default_rng(1).normal(size=(3, n_grid, n_grid, n_grid))
+def min_phases(be: SpectralBackend, repeats: int, solve) -> dict[str, float]:
+    """Per-phase minima over ``repeats`` calls of solve(); 'total' is their sum (the undisturbed solve)."""
+    best: dict[str, float] = {}
+    for _ in range(repeats):
+        solve()
+        for key, value in be.timings.as_dict().items():
+            best[key] = min(best.get(key, math.inf), value)
+    best["total"] = sum(best[k] for k in PHASES)
+    return best
 
-    def pair():
-        xh = scipy.fft.rfftn(x, axes=(1, 2, 3), workers=workers)
-        scipy.fft.irfftn(xh, s=x.shape[1:], axes=(1, 2, 3), workers=workers)
 
-    return best_time(pair, repeats)
-
-
-def phase_table(n_grid: int, count: int, workers: int, repeats: int) -> dict[float, object]:
-    """Per-phase minima of one monopole + dipole solve for each truncation; returns the moments."""
+def phase_table(n_grid: int, count: int, repeats: int) -> list[dict]:
+    """Phases of a first solve (F + G, stencils built) and of a cached G-only product, per worker count."""
     side, radius, pos, force, dipole = scene(n_grid, count)
-    t_fft = bare_fft_time(n_grid, workers, repeats)
-    print(f"\n1. one solve, {count} particles, {n_grid}^3 grid, {workers} worker(s); bare FFTs {t_fft:.3f} s")
-    print(f"{'trunc':>6} {'spread':>8} {'fwd_fft':>8} {'project':>8} {'inv_fft':>8} {'filter':>8} {'total':>8} {'ratio':>6}")
-    moments = {}
-    for trunc in TRUNCATIONS:
-        be = SpectralBackend([side] * 3, 1.0, (n_grid,) * 3, truncation=trunc, workers=workers)
-        best: dict[str, float] = {}
-        for _ in range(repeats):
-            moments[trunc] = be.solve(pos, np.full(count, radius), force, dipole)
-            for key, value in be.report()["last_timings_s"].items():
-                best[key] = min(best.get(key, math.inf), value)
-        phases = ("spread", "forward_fft", "project", "inverse_fft", "filter")
-        total = sum(best[k] for k in phases)  # sum of per-phase minima: the undisturbed solve
-        print(f"{trunc:>6.1f} " + " ".join(f"{best[k]:>8.3f}" for k in phases) + f" {total:>8.3f} {total / t_fft:>6.2f}")
-    return moments
-
-
-def accuracy_table(n_grid: int, count: int, workers: int, moments: dict[float, object]) -> None:
-    """Truncation error of each cutoff against a REFERENCE_TRUNCATION solve of the same scene."""
-    side, radius, pos, force, dipole = scene(n_grid, count)
-    be = SpectralBackend([side] * 3, 1.0, (n_grid,) * 3, truncation=REFERENCE_TRUNCATION, workers=workers)
-    ref = be.solve(pos, np.full(count, radius), force, dipole)
-    print(f"\n2. truncation error (max over particles / RMS), reference {REFERENCE_TRUNCATION:.0f} sigma;"
-          " Gaussian mass beyond the cutoff for comparison")
-    print(f"{'trunc':>6} {'mass_out':>9} {'V':>9} {'Omega':>9} {'E':>9}")
-    for trunc, m in moments.items():
-        mass_out = math.erfc(trunc / math.sqrt(2.0)) + math.sqrt(2.0 / math.pi) * trunc * math.exp(-0.5 * trunc**2)
-        errs = [np.abs(a - b).max() / np.sqrt(np.mean(b**2))
-                for a, b in ((m.velocity, ref.velocity), (m.angular_velocity, ref.angular_velocity), (m.strain, ref.strain))]
-        print(f"{trunc:>6.1f} {mass_out:>9.1e} " + " ".join(f"{e:>9.1e}" for e in errs))
-
-
-def linearity_table(n_grid: int, counts: list[int], workers: int, repeats: int) -> None:
-    """Spreading and filtering time against N on a fixed grid."""
-    print(f"\n3. spreading / filtering against N ({n_grid}^3 grid, truncation {defaults.TRUNCATION:.0f} sigma)")
-    print(f"{'N':>6} {'spread_s':>9} {'filter_s':>9} {'spread_us/N':>12} {'filter_us/N':>12}")
-    numba.set_num_threads(min(workers, numba.config.NUMBA_NUM_THREADS))
-    for count in counts:
-        side, radius, pos, force, dipole = scene(n_grid, count, seed=count)
+    radii = np.full(count, radius)
+    print(f"\n1. one solve, {count} particles, {n_grid}^3 grid, truncation {defaults.TRUNCATION:.0f} sigma")
+    print(f"{'workers':>7} {'solve':>9} " + " ".join(f"{k:>8}" for k in PHASES) + f" {'total':>8} {'bare_fft':>8} {'ratio':>6}")
+    rows = []
+    for workers in WORKERS:
         be = SpectralBackend([side] * 3, 1.0, (n_grid,) * 3, workers=workers)
-        pos = be.wrap_positions(pos)
-        pos = np.ascontiguousarray(pos[be.spatial_order(pos)])  # as solve() orders them
-        env = forcing.Envelopes.from_radii(np.full(count, radius))
-        gs = -dipole / env.sigma_dipole[:, None, None] ** 2
-        t_s = best_time(lambda: be.spread_to_grid(pos, env, force, gs), repeats)
-        u = be.force_density.copy()
-        t_f = best_time(lambda: be.filter_grid(u, pos, env), repeats)
-        print(f"{count:>6} {t_s:>9.3f} {t_f:>9.3f} {1e6 * t_s / count:>12.1f} {1e6 * t_f / count:>12.1f}")
+
+        moved = [pos, pos + 1e-9]  # alternating configurations: every solve rebuilds its stencils
+
+        def first():
+            moved.reverse()
+            be.solve(moved[0], radii, force, dipole)
+
+        for label, fn in (("F+G new", first), ("G cached", lambda: be.solve(pos, radii, None, dipole))):
+            best = min_phases(be, repeats, fn)
+            ratio = best["total"] / be.bare_fft_s
+            print(f"{workers:>7} {label:>9} " + " ".join(f"{best[k]:>8.4f}" for k in PHASES)
+                  + f" {best['total']:>8.4f} {be.bare_fft_s:>8.4f} {ratio:>6.2f}")
+            rows.append({"workers": workers, "solve": label, "phases_s": best, "bare_fft_s": be.bare_fft_s, "ratio": ratio})
+    return rows
+
+
+def accuracy_table(n_grid: int, count: int, repeats: int) -> list[dict]:
+    """Truncation error and cost of each cutoff against a REFERENCE_TRUNCATION solve of the same scene."""
+    side, radius, pos, force, dipole = scene(n_grid, count)
+    radii = np.full(count, radius)
+    ref = SpectralBackend([side] * 3, 1.0, (n_grid,) * 3, truncation=REFERENCE_TRUNCATION, workers=2).solve(
+        pos, radii, force, dipole)
+    print(f"\n2. truncation error (max over particles / RMS), reference {REFERENCE_TRUNCATION:.0f} sigma; "
+          "stencil points per particle; spread + filter of a cached G-only solve, 2 workers")
+    print(f"{'trunc':>6} {'dipole':>7} {'mass_out':>9} {'V':>9} {'Omega':>9} {'E':>9} {'points':>7} {'dip_pts':>7} {'s+f_s':>7}")
+    rows = []
+    for trunc, dip in TRUNCATIONS:
+        be = SpectralBackend([side] * 3, 1.0, (n_grid,) * 3, truncation=trunc, dipole_truncation=dip, workers=2)
+        m = be.solve(pos, radii, force, dipole)
+        best = min_phases(be, repeats, lambda: be.solve(pos, radii, None, dipole))
+        st = be.stencils_for(pos, radii)
+        mass_out = math.erfc(trunc / math.sqrt(2.0)) + math.sqrt(2.0 / math.pi) * trunc * math.exp(-0.5 * trunc**2)
+        errs = [float(np.abs(a - b).max() / np.sqrt(np.mean(b**2)))
+                for a, b in ((m.velocity, ref.velocity), (m.angular_velocity, ref.angular_velocity), (m.strain, ref.strain))]
+        label = "-" if dip is None else f"{dip:.1f}'"
+        print(f"{trunc:>6.1f} {label:>7} {mass_out:>9.1e} " + " ".join(f"{e:>9.1e}" for e in errs)
+              + f" {st.points() / count:>7.0f} {st.dipole_points() / count:>7.0f} {best['spread'] + best['filter']:>7.4f}")
+        rows.append({"truncation": trunc, "dipole_truncation": dip, "mass_out": mass_out, "error_V": errs[0],
+                     "error_Omega": errs[1], "error_E": errs[2], "points_per_particle": st.points() / count,
+                     "dipole_points_per_particle": st.dipole_points() / count,
+                     "spread_filter_s": best["spread"] + best["filter"]})
+    return rows
+
+
+def linearity_table(n_grid: int, counts: list[int], repeats: int) -> list[dict]:
+    """Spreading and filtering time of a G-only solve against N on a fixed grid, 1 worker."""
+    print(f"\n3. spreading / filtering against N ({n_grid}^3 grid, truncation {defaults.TRUNCATION:.0f} sigma, 1 worker)")
+    print(f"{'N':>6} {'spread_s':>9} {'filter_s':>9} {'spread_us/N':>12} {'filter_us/N':>12}")
+    rows = []
+    for count in counts:
+        side, radius, pos, _, dipole = scene(n_grid, count, seed=count)
+        be = SpectralBackend([side] * 3, 1.0, (n_grid,) * 3, workers=1)
+        best = min_phases(be, repeats, lambda: be.solve(pos, np.full(count, radius), None, dipole))
+        t_s, t_f = best["spread"], best["filter"]
+        print(f"{count:>6} {t_s:>9.4f} {t_f:>9.4f} {1e6 * t_s / count:>12.1f} {1e6 * t_f / count:>12.1f}")
+        rows.append({"count": count, "spread_s": t_s, "filter_s": t_f})
+    return rows
+
+
+def user_runs(n_grid: int, out_root: Path) -> list[dict]:
+    """``fcmfem run`` of the sheared suspension at each worker count; the timings its results.json reports."""
+    exe = ROOT / ".venv" / "bin" / "fcmfem"
+    cmd_base = [str(exe) if exe.exists() else "fcmfem", "run", str(SCENE), "-q", "--overwrite"]
+    if n_grid != 128:
+        cmd_base += ["--set", f"domain.size=[{n_grid}.0,{n_grid}.0,{n_grid}.0]", "--set", f"solver.grid=[{n_grid},{n_grid},{n_grid}]"]
+    print(f"\n4. a user's run: {' '.join(cmd_base[1:])} --out {out_root}/w<workers>, NUMBA_NUM_THREADS = workers")
+    print(f"{'workers':>7} {'N':>5} {'solves':>6} {'solve_s':>8} {'per_solve':>9} {'backend':>8} {'bare_fft':>8} "
+          f"{'user_ratio':>10} {'backend_ratio':>13}")
+    rows = []
+    for workers in WORKERS:
+        out = out_root / f"w{workers}"
+        env = dict(os.environ, NUMBA_NUM_THREADS=str(workers))
+        subprocess.run(cmd_base + ["--out", str(out)], check=True, env=env)
+        res = json.loads((out / "results.json").read_text())
+        solver, timing = res["solver"], res["timing"]
+        per_solve = timing["solve_s"] / solver["solves"]
+        row = {"workers": workers, "particles": len(res["radii"]), "solves": solver["solves"],
+               "rigidity_iterations": solver["rigidity_iterations"], "solve_s": timing["solve_s"],
+               "per_solve_s": per_solve, "backend_mean_s": solver["mean_timings_s"]["total"],
+               "mean_timings_s": solver["mean_timings_s"], "bare_fft_s": solver["bare_fft_s"],
+               "user_ratio": per_solve / solver["bare_fft_s"], "backend_ratio": solver["solve_over_bare_fft"]}
+        print(f"{workers:>7} {row['particles']:>5} {row['solves']:>6} {row['solve_s']:>8.3f} {per_solve:>9.4f} "
+              f"{row['backend_mean_s']:>8.4f} {row['bare_fft_s']:>8.4f} {row['user_ratio']:>10.2f} {row['backend_ratio']:>13.2f}")
+        rows.append(row)
+    return rows
+
+
+def chart(runs: list[dict], path: Path) -> None:
+    """Mean phases of a user's solve, stacked per worker count, with the bare FFTs beside."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.0, 3.6))
+    x = np.arange(len(runs))
+    bottom = np.zeros(len(runs))
+    colours = plt.get_cmap("tab10").colors
+    for k, phase in enumerate(PHASES):
+        vals = np.array([r["mean_timings_s"][phase] for r in runs])
+        ax.bar(x - 0.18, vals, 0.34, bottom=bottom, label=phase, color=colours[k])
+        bottom += vals
+    outside = np.array([r["per_solve_s"] - r["backend_mean_s"] for r in runs])
+    ax.bar(x - 0.18, np.maximum(outside, 0.0), 0.34, bottom=bottom, label="outside the backend", color="0.8")
+    ax.bar(x + 0.18, [r["bare_fft_s"] for r in runs], 0.34, color="k", label="bare FFTs")
+    for xi, r in zip(x, runs):
+        ax.text(xi - 0.18, r["per_solve_s"], f"{r['user_ratio']:.2f}x", ha="center", va="bottom", fontsize=8)
+    ax.set_xticks(x, [f"{r['workers']} worker{'s' if r['workers'] > 1 else ''}" for r in runs])
+    ax.set_ylabel("seconds per solve")
+    ax.set_title(f"fcmfem run: {runs[0]['particles']} spheres, rigidity iteration", fontsize=10)
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="64^3 grid, 500 particles")
-    parser.add_argument("--workers", type=int, default=2, help="FFT and numba threads")
     parser.add_argument("--repeats", type=int, default=None)
+    parser.add_argument("--out", type=Path, default=ROOT / "out" / "bench-spectral", help="folder of the user's runs")
     args = parser.parse_args()
     n_grid, count = (64, 500) if args.quick else (128, 4000)
     repeats = args.repeats or (3 if args.quick else 5)
     side, radius, _, _, _ = scene(n_grid, count)
     phi = count * 4.0 / 3.0 * math.pi * radius**3 / side**3
-    print(f"spectral FCM benchmark: a = {radius:.3f} dx (sigma = {SIGMA_OVER_DX} dx), phi = {phi:.3f}, "
-          f"numba threads {min(args.workers, numba.config.NUMBA_NUM_THREADS)}")
-    SpectralBackend([side] * 3, 1.0, (16,) * 3).solve(np.zeros((1, 3)), [radius], np.ones((1, 3)), np.ones((1, 3, 3)))  # compile
-    moments = phase_table(n_grid, count, args.workers, repeats)
-    accuracy_table(n_grid, count, args.workers, moments)
-    linearity_table(n_grid, [count // 8, count // 4, count // 2, count], args.workers, repeats)
+    command = "benchmarks/bench_spectral.py " + " ".join(sys.argv[1:])
+    machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, numba {numba.__version__}"
+    print(f"spectral FCM benchmark: {command}\nmachine: {machine}\n"
+          f"a = {radius:.3f} dx (sigma = {SIGMA_OVER_DX} dx), phi = {phi:.3f}, workers {WORKERS}")
+    SpectralBackend([side] * 3, 1.0, (16,) * 3).solve(np.zeros((1, 3)), [radius], np.ones((1, 3)), np.ones((1, 3, 3)))
+    t0 = time.perf_counter()
+    data = {
+        "command": command, "machine": machine, "grid": n_grid, "particles": count, "phi": phi,
+        "phases": phase_table(n_grid, count, repeats),
+        "accuracy": accuracy_table(n_grid, count, repeats),
+        "linearity": linearity_table(n_grid, [count // 8, count // 4, count // 2, count], repeats),
+        "user_runs": user_runs(n_grid, args.out),
+    }
+    print(f"\nbenchmark wall time {time.perf_counter() - t0:.0f} s")
+    # the docs carry the full size only; --quick writes next to its runs
+    data_path = args.out / "spectral_cost.json" if args.quick else ROOT / "docs" / "data" / "spectral_cost.json"
+    image_path = args.out / "spectral_cost.png" if args.quick else ROOT / "docs" / "img" / "spectral_cost.png"
+    data_path.parent.mkdir(parents=True, exist_ok=True)
+    data_path.write_text(json.dumps(data, indent=1) + "\n")
+    chart(data["user_runs"], image_path)
+    print(f"wrote {data_path} and {image_path}")
 
 
 if __name__ == "__main__":

@@ -19,8 +19,11 @@ are zeroed so that every retained mode k has its partner -k), hence a symmetric 
 Spreading and filtering loop over particles and over the grid points inside each particle's
 cutoff sphere (``truncation * sigma``), with periodic wrap: cost O(N (cutoff/dx)^3), linear in N.
 The Gaussians are separable, so per particle only 1D exponentials are evaluated; the 3D loop is
-multiplications.  Spreading runs in parallel over (x, y) blocks coloured so that no two blocks
-of one colour touch the same grid points; filtering runs in parallel over particles.
+multiplications over contiguous z runs.  Everything that depends on the configuration alone
+(order, windows, 1D factors, row ranges, slab lists: ``spectral_stencils``) is built once per
+configuration and reused by every solve there, which is what the rigidity iteration does
+(``mobility.solve_mobility``: one configuration, tens of solves).  Spreading runs in parallel over
+x slabs, one per thread; filtering in parallel over particles.
 
 A sampled Gaussian of width sigma >= ~1.5 dx integrates to 1 to many digits (the trapezoid rule
 on a periodic grid is spectrally accurate: relative error ~ exp(-2 pi^2 sigma^2 / dx^2)), and the
@@ -31,11 +34,15 @@ sigma' = 0.81 sigma converges more slowly than the monopole, so sigma'/dx sets t
 Truncation (4000 spheres at phi = 0.15, sigma = 1.5 dx, benchmarks/bench_spectral.py table 2,
 max error over particles relative to the RMS, against 9 sigma): the default 6 sigma
 (``defaults.TRUNCATION``) costs 4e-7 in V and 1e-7 in Omega and E; 5 sigma costs 8e-5 /
-2e-5 / 3e-5 for 0.58 of the stencil points; 4 sigma 6e-3 / 2e-3 / 3e-3 for 0.30 of them.
+2e-5 / 3e-5 for 0.58 of the stencil points; 4 sigma 6e-3 / 2e-3 / 3e-3 for 0.30 of them.  A
+dipole ball of its own (``dipole_truncation``) of 6 sigma' raises the Omega and E errors to 2e-6,
+6.5 sigma' to 2e-7; 7 sigma' keeps them for 0.83 of the dipole points (the default stays 6 sigma).
 
-Cost: the stencils of a dense suspension cover the grid several times over (at the thesis scale,
-3054 points per particle x 4000 particles = 5.8 x 128^3), and each point costs about 12
-multiply-adds to spread and again to filter, comparable to the per-point work of the six FFTs.
+Cost (same scene, table 1; the shared 2-core machine at a load average of 7-9, so ratios within
+one run only): one solve costs 1.9-2.4 times the bare FFTs it needs (3 rfftn + 3 irfftn, timed
+by the backend at construction, ``report()['bare_fft_s']``), spreading and filtering together
+about as much as the six FFTs: the stencils cover the grid 5.8 times (3054 points per sphere)
+and each point costs ~5 ns per pass at 128^3, where the grid streams through the L2 cache.
 
 Single-sphere truths the tests use (cubic box of side L, exact up to exponentially small terms):
 V 6 pi mu a / F = 1 - 2.8373 a/L + 4 (a/L)^3 (Hasimoto's constant; the cubic term is the k = 0
@@ -45,9 +52,8 @@ mode of the Gaussian's exp(-k^2 sigma^2) - 1), Omega 8 pi mu a^3 / T = 1 - (4 pi
 from __future__ import annotations
 
 import logging
-import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numba
 import numpy as np
@@ -55,7 +61,8 @@ import scipy.fft
 from numpy.typing import ArrayLike
 
 from . import defaults, forcing, spectral_kernels
-from .forcing import Envelopes, Moments, velocity_gradient_moments_to
+from .forcing import Moments, velocity_gradient_moments_to
+from .spectral_stencils import Stencils, build_stencils
 
 log = logging.getLogger(__name__)
 
@@ -63,35 +70,82 @@ log = logging.getLogger(__name__)
 MIN_POINTS_PER_SIGMA = 1.0
 #: sigma/dx of the thesis's runs, quoted in warnings as the recommended resolution.
 THESIS_POINTS_PER_SIGMA = 1.5
+#: Repeats of the bare-FFT timing a backend takes at construction (the minimum is reported).
+BARE_FFT_REPEATS = 3
 
 
 # ----------------------------------------------------------------------------------------------
-# The backend
+# Timings
 # ----------------------------------------------------------------------------------------------
 
 
 @dataclass
 class SolveTimings:
-    """Wall-clock seconds of the phases of the last solve."""
+    """Wall-clock seconds of the phases of a solve (or their sums over solves)."""
 
+    stencils: float = 0.0
     spread: float = 0.0
     forward_fft: float = 0.0
     project: float = 0.0
     inverse_fft: float = 0.0
     filter: float = 0.0
+    other: float = 0.0
 
     @property
     def total(self) -> float:
-        return self.spread + self.forward_fft + self.project + self.inverse_fft + self.filter
+        return sum(getattr(self, f.name) for f in fields(self))
+
+    def add(self, other: "SolveTimings") -> None:
+        for f in fields(self):
+            setattr(self, f.name, getattr(self, f.name) + getattr(other, f.name))
+
+    def as_dict(self, scale: float = 1.0) -> dict[str, float]:
+        out = {f.name: scale * getattr(self, f.name) for f in fields(self)}
+        out["total"] = scale * self.total
+        return out
 
 
-@dataclass
-class SpreadingBlocks:
-    """Particles sorted into (x, y) blocks for race-free parallel spreading."""
+_BARE_FFT_SECONDS: dict[tuple[tuple[int, int, int], int], float] = {}
 
-    order: np.ndarray
-    starts: np.ndarray
-    colors: np.ndarray
+
+def bare_fft_seconds(grid: tuple[int, int, int], workers: int, repeats: int = BARE_FFT_REPEATS) -> float:
+    """Smallest wall time of ``repeats`` pairs (3 rfftn + 3 irfftn of a (3, *grid) array) with these workers.
+
+    The FFTs a solve cannot avoid, timed the way the solve calls them; measured once per grid and
+    worker count in a process.
+    """
+    key = (tuple(grid), int(workers))
+    if key not in _BARE_FFT_SECONDS:
+        x = np.zeros((3,) + key[0])
+        best = np.inf
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            xh = scipy.fft.rfftn(x, axes=(1, 2, 3), workers=workers)
+            scipy.fft.irfftn(xh, s=key[0], axes=(1, 2, 3), workers=workers)
+            best = min(best, time.perf_counter() - t0)
+        _BARE_FFT_SECONDS[key] = best
+    return _BARE_FFT_SECONDS[key]
+
+
+_WARM = False
+
+
+def warm_kernels() -> None:
+    """Load (or compile) the numba kernels once per process with a one-particle solve on an 8^3 grid.
+
+    A backend calls it at construction, so the one-time JIT cost lands in the run's set-up rather
+    than in its first solve.
+    """
+    global _WARM
+    if not _WARM:
+        _WARM = True
+        SpectralBackend([4.0] * 3, 1.0, (8, 8, 8), time_fft=False).solve(
+            np.full((1, 3), 2.0), [0.5], np.ones((1, 3)), np.ones((1, 3, 3)))
+
+
+# ----------------------------------------------------------------------------------------------
+# The backend
+# ----------------------------------------------------------------------------------------------
 
 
 class SpectralBackend:
@@ -102,10 +156,14 @@ class SpectralBackend:
         viscosity: dynamic viscosity mu.
         grid: (nx, ny, nz) grid points.
         truncation: envelope cutoff in monopole sigmas (``defaults.TRUNCATION``).
+        dipole_truncation: cutoff of the dipole terms in dipole sigmas (None: the monopole's
+            cutoff ``truncation * sigma``; never larger than it).
         workers: threads for the FFTs and the numba kernels (None: numba's default count).
+        time_fft: time the bare FFTs once at construction for :meth:`report` (and load the
+            numba kernels then, not in the first solve).
 
-    The grid, wavenumbers and buffers are built once; each :meth:`solve` spreads, transforms,
-    projects, transforms back and filters.
+    The grid, wavenumbers and buffers are built once, the stencils once per configuration;
+    each :meth:`solve` spreads, transforms, projects, transforms back and filters.
     """
 
     def __init__(
@@ -114,7 +172,9 @@ class SpectralBackend:
         viscosity: float,
         grid: tuple[int, int, int],
         truncation: float = defaults.TRUNCATION,
+        dipole_truncation: float | None = None,
         workers: int | None = None,
+        time_fft: bool = True,
     ) -> None:
         self.size = np.asarray(size, dtype=float).reshape(3)
         self.viscosity = float(viscosity)
@@ -124,9 +184,13 @@ class SpectralBackend:
         if np.any(self.size <= 0.0) or self.viscosity <= 0.0:
             raise ValueError("size and viscosity must be positive")
         self.truncation = float(truncation)
+        self.dipole_truncation = None if dipole_truncation is None else float(dipole_truncation)
+        if self.truncation <= 0.0 or (self.dipole_truncation is not None and self.dipole_truncation <= 0.0):
+            raise ValueError("truncations must be positive")
         self.workers = int(workers) if workers is not None else numba.config.NUMBA_NUM_THREADS
         if self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers!r}")
+        self.threads = min(self.workers, numba.config.NUMBA_NUM_THREADS)
         self.spacing = self.size / np.asarray(self.grid)
         nx, ny, nz = self.grid
         self._kx = 2.0 * np.pi * np.fft.fftfreq(nx, d=self.spacing[0])
@@ -136,8 +200,15 @@ class SpectralBackend:
         self._force_grid = np.zeros((3, nx, ny, nz))
         self._u_hat: np.ndarray | None = None
         self._u: np.ndarray | None = None
+        self._stencils: Stencils | None = None
         self.solves = 0
+        self.stencil_builds = 0
         self.timings = SolveTimings()
+        self.timings_sum = SolveTimings()
+        self.bare_fft_s = None
+        if time_fft:
+            warm_kernels()
+            self.bare_fft_s = bare_fft_seconds(self.grid, self.workers)
 
     # -- protocol ----------------------------------------------------------------------------
 
@@ -155,60 +226,64 @@ class SpectralBackend:
         The FFT solve is exact to round-off, so an accuracy ``rtol`` the caller would accept is
         not needed here.
         """
-        pos = self.wrap_positions(positions)
-        n = pos.shape[0]
-        # Particles are visited in a space-filling-curve order: neighbours share grid cache lines,
-        # 1.5-2x faster spreading/filtering for a large random suspension (measured at 128^3).
-        order = self.spatial_order(pos)
-        pos = np.ascontiguousarray(pos[order])
-        radii = np.broadcast_to(np.asarray(radii, dtype=float), (n,))[order]
-        env = Envelopes.from_radii(radii, self.truncation)
+        t0 = time.perf_counter()
+        numba.set_num_threads(self.threads)
+        built = self._stencils
+        st = self.stencils_for(positions, radii)
+        t1 = time.perf_counter()
+        n = st.n
         use_f, use_g = force is not None, dipole is not None
-        f_arr = np.zeros((n, 3))
-        if use_f:
-            f_arr = np.ascontiguousarray(np.asarray(force, dtype=float).reshape(n, 3)[order])
+        f_arr = np.ascontiguousarray(np.asarray(force, dtype=float).reshape(n, 3)[st.order]) if use_f else np.zeros((n, 3))
         gs = np.zeros((n, 3, 3))
         if use_g:
-            g = np.asarray(dipole, dtype=float).reshape(n, 3, 3)[order]
-            gs = np.ascontiguousarray(-g / env.sigma_dipole[:, None, None] ** 2)
-        numba.set_num_threads(min(self.workers, numba.config.NUMBA_NUM_THREADS))
-
-        t0 = time.perf_counter()
-        self.spread_to_grid(pos, env, f_arr, gs, use_f, use_g)
-        t1 = time.perf_counter()
-        fh = scipy.fft.rfftn(self._force_grid, axes=(1, 2, 3), workers=self.workers)
+            g = np.asarray(dipole, dtype=float).reshape(n, 3, 3)[st.order]
+            gs = np.ascontiguousarray(-g / st.env.sigma_dipole[:, None, None] ** 2)
         t2 = time.perf_counter()
-        spectral_kernels.project(fh, self._kx, self._ky, self._kz, 1.0 / self.viscosity, *self._keep)
+        self.spread_to_grid(st, f_arr, gs, use_f, use_g)
         t3 = time.perf_counter()
+        fh = scipy.fft.rfftn(self._force_grid, axes=(1, 2, 3), workers=self.workers)
+        t4 = time.perf_counter()
+        spectral_kernels.project(fh, self._kx, self._ky, self._kz, 1.0 / self.viscosity, *self._keep)
+        t5 = time.perf_counter()
         self._u_hat = fh
         self._u = scipy.fft.irfftn(fh, s=self.grid, axes=(1, 2, 3), workers=self.workers)
-        t4 = time.perf_counter()
-        moments = _unpermute(self.filter_grid(self._u, pos, env, want_strain), order)
-        t5 = time.perf_counter()
+        t6 = time.perf_counter()
+        moments = self.filter_grid(self._u, st, want_strain)
+        t7 = time.perf_counter()
+        moments = _unpermute(moments, st.inverse)
+        t8 = time.perf_counter()
 
-        self.timings = SolveTimings(t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4)
+        self.timings = SolveTimings(stencils=(t1 - t0) if st is not built else 0.0, spread=t3 - t2, forward_fft=t4 - t3,
+                                    project=t5 - t4, inverse_fft=t6 - t5, filter=t7 - t6,
+                                    other=(t2 - t1) + (t8 - t7) + ((t1 - t0) if st is built else 0.0))
+        self.timings_sum.add(self.timings)
         self.solves += 1
         log.debug("spectral solve %d: %d particles, %s", self.solves, n, self.timings)
         return moments
 
     def report(self) -> dict:
-        """Solver description for results.json."""
-        t = self.timings
+        """Solver description for results.json, with the cost of a solve against the bare FFTs.
+
+        ``mean_timings_s`` are the phases averaged over this backend's solves (the stencils
+        phase counts only the solves that rebuilt them); ``bare_fft_s`` the 3 forward + 3
+        inverse FFTs alone, timed at construction; ``solve_over_bare_fft`` their ratio.
+        """
+        mean = self.timings_sum.as_dict(1.0 / self.solves) if self.solves else SolveTimings().as_dict()
+        ratio = mean["total"] / self.bare_fft_s if self.solves and self.bare_fft_s else None
         return {
             "backend": "spectral",
             "grid": list(self.grid),
             "points": int(np.prod(self.grid)),
             "size": self.size.tolist(),
             "truncation_sigmas": self.truncation,
+            "dipole_truncation_sigmas": self.dipole_truncation,
+            "workers": self.workers,
             "solves": self.solves,
-            "last_timings_s": {
-                "spread": t.spread,
-                "forward_fft": t.forward_fft,
-                "project": t.project,
-                "inverse_fft": t.inverse_fft,
-                "filter": t.filter,
-                "total": t.total,
-            },
+            "stencil_builds": self.stencil_builds,
+            "last_timings_s": self.timings.as_dict(),
+            "mean_timings_s": mean,
+            "bare_fft_s": self.bare_fft_s,
+            "solve_over_bare_fft": ratio,
         }
 
     def warnings(self, positions: np.ndarray, radii: np.ndarray) -> list[str]:
@@ -278,97 +353,46 @@ class SpectralBackend:
 
     # -- building blocks (public for tests and benchmarks) -------------------------------------
 
-    def spread_to_grid(
-        self,
-        pos,
-        env: Envelopes,
-        force,
-        gs,
-        use_f: bool = True,
-        use_g: bool = True,
-        parallel: bool | None = None,
-        clear: bool = True,
-    ) -> np.ndarray:
+    def stencils_for(self, positions: np.ndarray, radii: np.ndarray) -> Stencils:
+        """The stencils of this configuration: the cached ones if positions and radii are unchanged."""
+        positions = np.asarray(positions, dtype=float).reshape(-1, 3)
+        radii = np.broadcast_to(np.asarray(radii, dtype=float), positions.shape[:1])
+        if self._stencils is None or not self._stencils.matches(positions, radii):
+            self._stencils = build_stencils(positions, radii, self.size, self.grid, self.truncation,
+                                            self.dipole_truncation, self.threads)
+            self.stencil_builds += 1
+        return self._stencils
+
+    def spread_to_grid(self, st: Stencils, force: np.ndarray, gs: np.ndarray, use_f: bool = True,
+                       use_g: bool = True) -> np.ndarray:
         """Force density of eq 2-9 on the grid, (3,nx,ny,nz), in the reused buffer.
 
-        pos (N,3) wrapped into the box, force (N,3), gs (N,3,3) = -G / sigma'^2.  ``parallel``:
-        use the coloured blocks (default: when numba has more than one thread and the box holds
-        at least 2 x 2 blocks two stencils wide).  ``clear=False`` adds to the buffer.
+        force (N,3) and gs (N,3,3) = -G / sigma'^2 in the stencils' order.  Runs on
+        ``st.slab_start.size - 1`` threads (one x slab each).
         """
-        f = self._force_grid
-        if clear:
-            f.fill(0.0)
-        if not (use_f or use_g) or pos.shape[0] == 0:
-            return f
-        h = tuple(float(x) for x in self.spacing)
-        if parallel is None:
-            parallel = numba.get_num_threads() > 1
-        blocks = self.spreading_blocks(pos, float(env.cutoff.max())) if parallel else None
-        args = (pos, env.sigma, env.sigma_dipole, env.cutoff, force, gs, h, self.grid, f, use_f, use_g)
-        if blocks is None:
-            spectral_kernels.spread_serial(*args)
-        else:
-            spectral_kernels.spread_colored(blocks.order, blocks.starts, blocks.colors, *args)
-        return f
+        if st.n == 0 or not (use_f or use_g):
+            self._force_grid.fill(0.0)
+            return self._force_grid
+        spectral_kernels.spread(st.slab_start, st.slab_particles, st.start, st.count, st.disp, st.mono, st.dip,
+                                st.dipz, st.index, st.rows, st.norm_m, st.norm_d, force, gs, use_f, use_g,
+                                self._force_grid)
+        return self._force_grid
 
-    def filter_grid(self, u: np.ndarray, pos: np.ndarray, env: Envelopes, want_strain: bool = True) -> Moments:
-        """Moments V, Omega, E of a grid velocity u (3,nx,ny,nz) at particles pos (N,3) (wrapped)."""
-        n = pos.shape[0]
-        vel = np.zeros((n, 3))
-        amom = np.zeros((n, 3, 3))
-        h = tuple(float(x) for x in self.spacing)
-        spectral_kernels.filter(pos, env.sigma, env.sigma_dipole, env.cutoff, h, self.grid, u, want_strain, vel, amom)
-        return _moments(vel, amom, env, want_strain)
-
-    # -- helpers -----------------------------------------------------------------------------
-
-    def spatial_order(self, pos: np.ndarray) -> np.ndarray:
-        """Permutation (N,) of particles pos (N,3) along a Morton (Z-order) curve of grid cells 8 points wide."""
-        cells = (pos / (8.0 * self.spacing)).astype(np.int64)
-        key = np.zeros(pos.shape[0], dtype=np.int64)
-        for bit in range(20):
-            for axis in range(3):
-                key |= ((cells[:, axis] >> bit) & 1) << (3 * bit + axis)
-        return np.argsort(key, kind="stable")
-
-    def wrap_positions(self, positions: np.ndarray) -> np.ndarray:
-        """Positions (N,3) wrapped into the box [0, L), as contiguous float64."""
-        pos = np.asarray(positions, dtype=float).reshape(-1, 3)
-        return np.ascontiguousarray(np.mod(pos, self.size))
-
-    def spreading_blocks(self, pos: np.ndarray, cutoff: float) -> SpreadingBlocks | None:
-        """Colour (x, y) blocks at least 2 stencils wide; None when the box is too small for 2 x 2."""
-        nb = []
-        for axis in range(2):
-            width = 2 * (math.ceil(cutoff / self.spacing[axis]) + 1) + 1
-            count = self.grid[axis] // width
-            nb.append(count - count % 2)
-        if min(nb) < 2:
-            return None
-        bx = np.minimum((pos[:, 0] / self.size[0] * nb[0]).astype(np.int64), nb[0] - 1)
-        by = np.minimum((pos[:, 1] / self.size[1] * nb[1]).astype(np.int64), nb[1] - 1)
-        block = bx * nb[1] + by
-        order = np.argsort(block, kind="stable")
-        starts = np.searchsorted(block[order], np.arange(nb[0] * nb[1] + 1))
-        ids = np.arange(nb[0] * nb[1])
-        colour = (ids // nb[1]) % 2 * 2 + (ids % nb[1]) % 2
-        # nb[0], nb[1] even: each colour holds the same number of blocks
-        colors = np.stack([ids[colour == c] for c in range(4)]).astype(np.int64)
-        return SpreadingBlocks(order.astype(np.int64), starts.astype(np.int64), colors)
+    def filter_grid(self, u: np.ndarray, st: Stencils, want_strain: bool = True) -> Moments:
+        """Moments V, Omega, E of a grid velocity u (3,nx,ny,nz) at the stencils' particles (their order)."""
+        vel = np.zeros((st.n, 3))
+        amom = np.zeros((st.n, 3, 3))
+        if st.n:
+            spectral_kernels.filter(st.start, st.count, st.disp, st.mono, st.dip, st.dipz, st.index, st.rows,
+                                    st.norm_m, st.norm_d, float(np.prod(self.spacing)), u, vel, amom)
+        omega, strain = velocity_gradient_moments_to(amom / st.env.sigma_dipole[:, None, None] ** 2)
+        return Moments(vel, omega, strain if want_strain else None)
 
 
-def _moments(vel: np.ndarray, amom: np.ndarray, env: Envelopes, want_strain: bool) -> Moments:
-    """Moments from the kernel sums: D = A / sigma'^2 of the envelope filtered (N,3,3)."""
-    omega, strain = velocity_gradient_moments_to(amom / env.sigma_dipole[:, None, None] ** 2)
-    return Moments(vel, omega, strain if want_strain else None)
-
-
-def _unpermute(m: Moments, order: np.ndarray) -> Moments:
-    """Moments of particles listed in ``order`` back in the caller's order."""
-    inv = np.empty_like(order)
-    inv[order] = np.arange(order.size)
-    strain = None if m.strain is None else m.strain[inv]
-    return Moments(m.velocity[inv], m.angular_velocity[inv], strain)
+def _unpermute(m: Moments, inverse: np.ndarray) -> Moments:
+    """Moments of particles in kernel order back in the caller's order (``inverse`` of the order)."""
+    strain = None if m.strain is None else m.strain[inverse]
+    return Moments(m.velocity[inverse], m.angular_velocity[inverse], strain)
 
 
 def _non_nyquist(n: int, full: bool) -> np.ndarray:

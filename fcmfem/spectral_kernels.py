@@ -1,11 +1,19 @@
 """numba kernels of the spectral FCM: separable Gaussian stencils, spreading, filtering, projection.
 
-Plain arrays in and out; ``spectral.SpectralBackend`` owns the grid and calls them.  Each
-particle's stencil is built per axis (``stencil``: 1D displacements, Gaussian factors and
-wrapped indices inside the cutoff), so the 3D loops of spreading (eq 2-9) and filtering
-(eqs 2-11, 2-13, 2-14) are multiplications only.  ``spread_colored`` runs over (x, y) blocks
-coloured so that no two blocks of one colour touch the same grid points; ``filter`` runs in
-parallel over particles; ``project`` is the Stokes solve mode by mode.
+Plain arrays in and out; ``spectral.SpectralBackend`` owns the grid and ``spectral_stencils``
+the per-configuration stencils these kernels build and read.
+
+A particle's stencil is separable: along each axis its window of grid indices, displacements
+and 1D Gaussian factors of both widths (``build_stencils``), and for every (x, y) row of the
+window the range of z positions inside the truncation sphere (monopole cutoff) and inside the
+dipole ball (``dipole cutoff <= cutoff``).  The 3D loops of spreading (eq 2-9) and filtering
+(eqs 2-11, 2-13, 2-14) are then multiplications over contiguous z runs of the grid: a run that
+crosses the periodic boundary in z is split in two, so the inner loops never wrap.
+
+``spread`` runs in parallel over x slabs, one per thread: each thread zeroes its slab and adds
+the stencil rows of every particle that reach into it, so no two threads write the same point
+and each point receives its terms in the same (particle) order whatever the thread count.
+``filter`` runs in parallel over particles; ``project`` is the Stokes solve mode by mode.
 """
 
 from __future__ import annotations
@@ -15,13 +23,16 @@ import math
 import numba
 import numpy as np
 
+#: Columns of the row table: z range of the truncation sphere, z range of the dipole ball.
+ROW_K0, ROW_K1, ROW_D0, ROW_D1 = 0, 1, 2, 3
+
 
 # ----------------------------------------------------------------------------------------------
-# Grid geometry of one particle: its stencil along one axis
+# Stencils: per-axis windows and factors, per-row z ranges
 # ----------------------------------------------------------------------------------------------
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def axis_window(y: float, cutoff: float, h: float, n: int) -> tuple[int, int]:
     """First unwrapped grid index and count of the points with |i h - y| <= cutoff.
 
@@ -37,187 +48,297 @@ def axis_window(y: float, cutoff: float, h: float, n: int) -> tuple[int, int]:
     return lo, hi - lo + 1
 
 
-@numba.njit(cache=True, inline="always")
-def axis_factors(y, lo, count, h, n, sigma_m, sigma_d, d, em, ed, idx):
-    """Fill displacements d, 1D Gaussian factors em (width sigma_m), ed (sigma_d), wrapped indices."""
-    am = -0.5 / (sigma_m * sigma_m)
-    ad = -0.5 / (sigma_d * sigma_d)
-    for i in range(count):
-        g = lo + i
-        x = g * h - y
-        d[i] = x
-        em[i] = math.exp(am * x * x)
-        ed[i] = math.exp(ad * x * x)
-        idx[i] = g % n
-
-
-# ----------------------------------------------------------------------------------------------
-# Spreading (eq 2-9) and filtering (eqs 2-11, 2-13, 2-14) kernels
-# ----------------------------------------------------------------------------------------------
-
-
 @numba.njit(cache=True)
-def stencil(p, pos, sig_m, sig_d, cut, h, shape):
-    """Separable stencil of particle p: per-axis displacements, 1D Gaussian factors, wrapped indices.
-
-    Returns 14 arrays and an integer, (dx, dy, dz, exm, eym, ezm, exd, eyd, ezd, ezdd, ix, iy, iz,
-    loz): displacements d? (M?,), 1D factors e?m of the monopole width and e?d of the dipole
-    width (M?,), ezdd = ezd * dz (the z profile of the dipole gradient), wrapped grid indices i?
-    (M?,) and the first unwrapped z index loz.
-    """
-    nx, ny, nz = shape
-    hx, hy, hz = h
-    rc = cut[p]
-    lox, mx = axis_window(pos[p, 0], rc, hx, nx)
-    loy, my = axis_window(pos[p, 1], rc, hy, ny)
-    loz, mz = axis_window(pos[p, 2], rc, hz, nz)
-    sm, sd = sig_m[p], sig_d[p]
-    dx, exm, exd, ix = np.empty(mx), np.empty(mx), np.empty(mx), np.empty(mx, np.int64)
-    dy, eym, eyd, iy = np.empty(my), np.empty(my), np.empty(my), np.empty(my, np.int64)
-    dz, ezm, ezd, iz = np.empty(mz), np.empty(mz), np.empty(mz), np.empty(mz, np.int64)
-    axis_factors(pos[p, 0], lox, mx, hx, nx, sm, sd, dx, exm, exd, ix)
-    axis_factors(pos[p, 1], loy, my, hy, ny, sm, sd, dy, eym, eyd, iy)
-    axis_factors(pos[p, 2], loz, mz, hz, nz, sm, sd, dz, ezm, ezd, iz)
-    return dx, dy, dz, exm, eym, ezm, exd, eyd, ezd, ezd * dz, ix, iy, iz, loz
-
-
-@numba.njit(cache=True, inline="always")
-def row_range(yz, r2, rc2, hz, loz, mz):
-    """Stencil positions [k0, k1) of the z-row at squared in-plane distance r2 inside the cutoff sphere."""
-    s = math.sqrt(rc2 - r2)
-    k0 = max(0, math.ceil((yz - s) / hz) - loz)
-    k1 = min(mz, math.floor((yz + s) / hz) - loz + 1)
-    return k0, k1
-
-
-@numba.njit(cache=True, fastmath=True)
-def spread_one(p, pos, sig_m, sig_d, cut, force, gs, h, shape, fx, fy, fz, use_f, use_g):
-    """Add particle p's force density F Delta + G . grad Delta' (eq 2-9) to the grid fx, fy, fz.
-
-    gs is the (N,3,3) array -G / sigma'^2, so that G_ij d_j Delta' = gs_ij (x_j - Y_j) Delta'.
-    Along a z-row the density is A ezm + B ezd + C ezd*dz with row constants A, B, C (3-vectors).
-    """
-    nz = shape[2]
-    hz = h[2]
-    dx, dy, dz, exm, eym, ezm, exd, eyd, ezd, ezdd, ix, iy, iz, loz = stencil(p, pos, sig_m, sig_d, cut, h, shape)
-    sm, sd = sig_m[p], sig_d[p]
-    cm = (2.0 * math.pi * sm * sm) ** -1.5 if use_f else 0.0
-    cd = (2.0 * math.pi * sd * sd) ** -1.5 if use_g else 0.0
-    rc2 = cut[p] * cut[p]
-    mz = dz.size
-    for a in range(dx.size):
-        for b in range(dy.size):
-            r2 = dx[a] * dx[a] + dy[b] * dy[b]
-            if r2 > rc2:
-                continue
-            k0, k1 = row_range(pos[p, 2], r2, rc2, hz, loz, mz)
-            gm = cm * exm[a] * eym[b]
-            gd = cd * exd[a] * eyd[b]
-            a0, a1, a2 = force[p, 0] * gm, force[p, 1] * gm, force[p, 2] * gm
-            b0 = (gs[p, 0, 0] * dx[a] + gs[p, 0, 1] * dy[b]) * gd
-            b1 = (gs[p, 1, 0] * dx[a] + gs[p, 1, 1] * dy[b]) * gd
-            b2 = (gs[p, 2, 0] * dx[a] + gs[p, 2, 1] * dy[b]) * gd
-            c0, c1, c2 = gs[p, 0, 2] * gd, gs[p, 1, 2] * gd, gs[p, 2, 2] * gd
-            i, j = ix[a], iy[b]
-            c = k0
-            while c < k1:
-                # contiguous run of grid indices up to the periodic wrap
-                k = iz[c]
-                seg = min(k1 - c, nz - k)
-                for t in range(seg):
-                    e1, e2, e3 = ezm[c + t], ezd[c + t], ezdd[c + t]
-                    fx[i, j, k + t] += a0 * e1 + b0 * e2 + c0 * e3
-                    fy[i, j, k + t] += a1 * e1 + b1 * e2 + c1 * e3
-                    fz[i, j, k + t] += a2 * e1 + b2 * e2 + c2 * e3
-                c += seg
+def z_range(yz, r2, radius2, hz, loz, mz):
+    """Window positions [k0, k1) of a z-row at squared in-plane distance r2 inside a ball (empty: k1 <= k0)."""
+    if r2 > radius2:
+        return 0, 0
+    s = math.sqrt(radius2 - r2)
+    return max(0, math.ceil((yz - s) / hz) - loz), min(mz, math.floor((yz + s) / hz) - loz + 1)
 
 
 @numba.njit(cache=True, parallel=True)
-def spread_colored(order, starts, colors, pos, sig_m, sig_d, cut, force, gs, h, shape, f, use_f, use_g):
-    """Spread all particles; blocks of one colour run in parallel and never share grid points.
+def build_stencils(pos, sig_m, sig_d, cut, cut_d, h, shape, start, count, disp, mono, dip, dipz, index, rows):
+    """Fill the stencil arrays of particles pos (N,3) (wrapped into the box).
 
-    order: particle indices sorted by block; starts: (nblocks+1,) offsets into order;
-    colors: (4, nblocks/4) block ids of each colour.
+    Per particle p and axis: start[p, ax] the first unwrapped index of the window and
+    count[p, ax] its length (<= M); disp[ax, p, :] the displacements x_i - Y, mono / dip the 1D
+    Gaussian factors exp(-d^2 / 2 sigma^2) of widths sig_m / sig_d, index the wrapped grid
+    indices; dipz[p, :] = dip[2, p, :] * disp[2, p, :], the z profile of the dipole gradient.
+    rows[p, a, b, :] (ROW_*): the z ranges of row (a, b) inside the cutoff cut[p] and inside the
+    dipole ball cut_d[p] <= cut[p] (empty ranges start at k0).
     """
-    fx, fy, fz = f[0], f[1], f[2]
-    for col in range(colors.shape[0]):
-        for bi in numba.prange(colors.shape[1]):
-            blk = colors[col, bi]
-            for q in range(starts[blk], starts[blk + 1]):
-                spread_one(order[q], pos, sig_m, sig_d, cut, force, gs, h, shape, fx, fy, fz, use_f, use_g)
+    for p in numba.prange(pos.shape[0]):
+        am = -0.5 / (sig_m[p] * sig_m[p])
+        ad = -0.5 / (sig_d[p] * sig_d[p])
+        for ax in range(3):
+            y, hh, n = pos[p, ax], h[ax], shape[ax]
+            lo, m = axis_window(y, cut[p], hh, n)
+            start[p, ax] = lo
+            count[p, ax] = m
+            for i in range(m):
+                x = (lo + i) * hh - y
+                disp[ax, p, i] = x
+                mono[ax, p, i] = math.exp(am * x * x)
+                dip[ax, p, i] = math.exp(ad * x * x)
+                index[ax, p, i] = (lo + i) % n
+        for i in range(count[p, 2]):
+            dipz[p, i] = dip[2, p, i] * disp[2, p, i]
+        rc2, rd2 = cut[p] * cut[p], cut_d[p] * cut_d[p]
+        for a in range(count[p, 0]):
+            for b in range(count[p, 1]):
+                r2 = disp[0, p, a] ** 2 + disp[1, p, b] ** 2
+                k0, k1 = z_range(pos[p, 2], r2, rc2, h[2], start[p, 2], count[p, 2])
+                d0, d1 = z_range(pos[p, 2], r2, rd2, h[2], start[p, 2], count[p, 2])
+                if d1 <= d0:
+                    d0 = d1 = k0
+                rows[p, a, b, ROW_K0] = k0
+                rows[p, a, b, ROW_K1] = k1
+                rows[p, a, b, ROW_D0] = max(d0, k0)
+                rows[p, a, b, ROW_D1] = max(min(d1, k1), max(d0, k0))
 
 
 @numba.njit(cache=True)
-def spread_serial(pos, sig_m, sig_d, cut, force, gs, h, shape, f, use_f, use_g):
-    """Spread all particles one after the other."""
-    fx, fy, fz = f[0], f[1], f[2]
-    for p in range(pos.shape[0]):
-        spread_one(p, pos, sig_m, sig_d, cut, force, gs, h, shape, fx, fy, fz, use_f, use_g)
+def slab_membership(index_x, count_x, nx, slabs):
+    """(N, slabs) True where particle p's x window reaches slab s = [s nx / slabs, (s+1) nx / slabs)."""
+    n = count_x.shape[0]
+    member = np.zeros((n, slabs), dtype=np.bool_)
+    for p in range(n):
+        for a in range(count_x[p]):
+            member[p, index_x[p, a] * slabs // nx] = True
+    return member
 
 
-@numba.njit(cache=True, parallel=True, fastmath=True)
-def filter(pos, sig_m, sig_d, cut, h, shape, u, want_strain, vel, amom):
-    """Filtered moments of the grid velocity u (3,nx,ny,nz), the adjoint of the spreading.
+# ----------------------------------------------------------------------------------------------
+# Contiguous z runs: spreading and filtering of one row
+# ----------------------------------------------------------------------------------------------
 
-    vel (N,3) gets V = sum_q w u Delta; amom (N,3,3) gets A_ij = sum_q w u_i (x_j - Y_j) Delta',
-    so that D_ij = int du_i/dx_j Delta' = A_ij / sigma'^2 (forcing.filter_points, by parts).
-    Along a z-row the sums over the z profiles ezm, ezd, ezd*dz are formed first, then weighted by
-    the row's in-plane factors.  Without want_strain, A_22 (needed by E only) is not accumulated.
+
+@numba.njit(cache=True)
+def first_run(iz0, c0, c1, nz):
+    """Grid index of window position c0 and the length of the run up to c1 or the periodic wrap."""
+    s = iz0 + c0
+    if s >= nz:
+        s -= nz
+    return s, min(c1 - c0, nz - s)
+
+
+@numba.njit(cache=True, fastmath=True)
+def add_both(fx, fy, fz, e1, e2, e3, a0, a1, a2, b0, b1, b2, c0, c1, c2):
+    """f += a e1 + b e2 + c e3 along one contiguous run (a, b, c one constant per component)."""
+    for t in range(fx.size):
+        u, v, w = e1[t], e2[t], e3[t]
+        fx[t] += a0 * u + b0 * v + c0 * w
+        fy[t] += a1 * u + b1 * v + c1 * w
+        fz[t] += a2 * u + b2 * v + c2 * w
+
+
+@numba.njit(cache=True, fastmath=True)
+def add_dipole(fx, fy, fz, e2, e3, b0, b1, b2, c0, c1, c2):
+    """f += b e2 + c e3 along one contiguous run (the dipole terms alone)."""
+    for t in range(fx.size):
+        v, w = e2[t], e3[t]
+        fx[t] += b0 * v + c0 * w
+        fy[t] += b1 * v + c1 * w
+        fz[t] += b2 * v + c2 * w
+
+
+@numba.njit(cache=True, fastmath=True)
+def add_monopole(fx, fy, fz, e1, a0, a1, a2):
+    """f += a e1 along one contiguous run (the monopole term alone)."""
+    for t in range(fx.size):
+        u = e1[t]
+        fx[t] += a0 * u
+        fy[t] += a1 * u
+        fz[t] += a2 * u
+
+
+@numba.njit(cache=True)
+def spread_monopole_row(f, i, j, iz0, k0, k1, ezm, a0, a1, a2):
+    """Monopole term on window positions [k0, k1) of row (i, j), split at the periodic wrap in z."""
+    if k1 <= k0:
+        return
+    s, m = first_run(iz0, k0, k1, f.shape[3])
+    h = k0 + m
+    add_monopole(f[0, i, j, s:s + m], f[1, i, j, s:s + m], f[2, i, j, s:s + m], ezm[k0:h], a0, a1, a2)
+    if h < k1:
+        r = k1 - h
+        add_monopole(f[0, i, j, :r], f[1, i, j, :r], f[2, i, j, :r], ezm[h:k1], a0, a1, a2)
+
+
+@numba.njit(cache=True)
+def dipole_run(f, i, j, g, lo, hi, ezm, ezd, ezz, a0, a1, a2, b0, b1, b2, c0, c1, c2, with_monopole):
+    """Dipole (and monopole) terms on window positions [lo, hi), contiguous from grid index g."""
+    g1 = g + hi - lo
+    if with_monopole:
+        add_both(f[0, i, j, g:g1], f[1, i, j, g:g1], f[2, i, j, g:g1], ezm[lo:hi], ezd[lo:hi], ezz[lo:hi],
+                 a0, a1, a2, b0, b1, b2, c0, c1, c2)
+    else:
+        add_dipole(f[0, i, j, g:g1], f[1, i, j, g:g1], f[2, i, j, g:g1], ezd[lo:hi], ezz[lo:hi], b0, b1, b2, c0, c1, c2)
+
+
+@numba.njit(cache=True)
+def spread_dipole_row(f, i, j, iz0, k0, k1, ezm, ezd, ezz, a0, a1, a2, b0, b1, b2, c0, c1, c2, with_monopole):
+    """Dipole terms (and the monopole's, ``with_monopole``) on positions [k0, k1) of row (i, j)."""
+    if k1 <= k0:
+        return
+    s, m = first_run(iz0, k0, k1, f.shape[3])
+    h = k0 + m
+    dipole_run(f, i, j, s, k0, h, ezm, ezd, ezz, a0, a1, a2, b0, b1, b2, c0, c1, c2, with_monopole)
+    if h < k1:
+        dipole_run(f, i, j, 0, h, k1, ezm, ezd, ezz, a0, a1, a2, b0, b1, b2, c0, c1, c2, with_monopole)
+
+
+@numba.njit(cache=True)
+def row_ranges(rows, p, a, b):
+    """The z ranges (k0, k1, d0, d1) of row (a, b) of particle p, as integers."""
+    r = rows[p, a, b]
+    return np.int64(r[ROW_K0]), np.int64(r[ROW_K1]), np.int64(r[ROW_D0]), np.int64(r[ROW_D1])
+
+
+@numba.njit(cache=True, fastmath=True)
+def sum_run(ux, uy, uz, e1, e2, e3, both):
+    """Sums of u e1 (3), u e2 (3) and u e3 (3) along one contiguous run; only u e1 unless ``both``."""
+    m0 = m1 = m2 = d0 = d1 = d2 = z0 = z1 = z2 = 0.0
+    if both:
+        for t in range(ux.size):
+            q0, q1, q2 = ux[t], uy[t], uz[t]
+            u, v, w = e1[t], e2[t], e3[t]
+            m0 += q0 * u
+            m1 += q1 * u
+            m2 += q2 * u
+            d0 += q0 * v
+            d1 += q1 * v
+            d2 += q2 * v
+            z0 += q0 * w
+            z1 += q1 * w
+            z2 += q2 * w
+    else:
+        for t in range(ux.size):
+            u = e1[t]
+            m0 += ux[t] * u
+            m1 += uy[t] * u
+            m2 += uz[t] * u
+    return m0, m1, m2, d0, d1, d2, z0, z1, z2
+
+
+@numba.njit(cache=True)
+def filter_row(u, i, j, iz0, c0, c1, e1, e2, e3, both):
+    """The sums of ``sum_run`` over window positions [c0, c1) of row (i, j), split at the wrap."""
+    if c1 <= c0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    nz = u.shape[3]
+    s, m = first_run(iz0, c0, c1, nz)
+    g1, h = s + m, c0 + m
+    out = sum_run(u[0, i, j, s:g1], u[1, i, j, s:g1], u[2, i, j, s:g1], e1[c0:h], e2[c0:h], e3[c0:h], both)
+    if h < c1:
+        g1 = c1 - h
+        more = sum_run(u[0, i, j, :g1], u[1, i, j, :g1], u[2, i, j, :g1], e1[h:c1], e2[h:c1], e3[h:c1], both)
+        out = (out[0] + more[0], out[1] + more[1], out[2] + more[2], out[3] + more[3], out[4] + more[4],
+               out[5] + more[5], out[6] + more[6], out[7] + more[7], out[8] + more[8])
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# Spreading (eq 2-9) and filtering (eqs 2-11, 2-13, 2-14)
+# ----------------------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True, parallel=True)
+def spread(slab_start, slab_particles, start, count, disp, mono, dip, dipz, index, rows, norm_m, norm_d,
+           force, gs, use_f, use_g, f):
+    """f (3,nx,ny,nz) = sum_p F_p Delta_p + G_p . grad Delta'_p (eq 2-9), zeroed first.
+
+    gs (N,3,3) = -G / sigma'^2, so that G_ij d_j Delta' = gs_ij (x_j - Y_j) Delta'; norm_m, norm_d
+    (N,) the Gaussians' normalisations.  Along a z-row the density is A ezm + B ezd + C ezd dz
+    with row constants A (monopole, inside the cutoff), B, C (dipole, inside the dipole ball).
+    Slab s (x indices [s nx / S, (s+1) nx / S), S = slab_start.size - 1) is written by one
+    thread from its particles slab_particles[slab_start[s]:slab_start[s+1]].
     """
-    nz = shape[2]
-    hx, hy, hz = h
-    wq = hx * hy * hz
-    ux, uy, uz = u[0], u[1], u[2]
-    for p in numba.prange(pos.shape[0]):
-        dx, dy, dz, exm, eym, ezm, exd, eyd, ezd, ezdd, ix, iy, iz, loz = stencil(p, pos, sig_m, sig_d, cut, h, shape)
-        sm, sd = sig_m[p], sig_d[p]
-        cm = wq * (2.0 * math.pi * sm * sm) ** -1.5
-        cd = wq * (2.0 * math.pi * sd * sd) ** -1.5
-        rc2 = cut[p] * cut[p]
-        mz = dz.size
+    nx = f.shape[1]
+    slabs = slab_start.size - 1
+    for s in numba.prange(slabs):
+        x0, x1 = s * nx // slabs, (s + 1) * nx // slabs
+        f[:, x0:x1] = 0.0
+        for q in range(slab_start[s], slab_start[s + 1]):
+            p = slab_particles[q]
+            cm = norm_m[p] if use_f else 0.0
+            cd = norm_d[p] if use_g else 0.0
+            ezm, ezd, ezz = mono[2, p], dip[2, p], dipz[p]
+            iz0 = index[2, p, 0]
+            for ia in range(count[p, 0]):
+                i = index[0, p, ia]
+                if i < x0 or i >= x1:
+                    continue
+                dx = disp[0, p, ia]
+                for ib in range(count[p, 1]):
+                    k0, k1, d0, d1 = row_ranges(rows, p, ia, ib)
+                    if k1 <= k0:
+                        continue
+                    j = index[1, p, ib]
+                    dy = disp[1, p, ib]
+                    gm = cm * mono[0, p, ia] * mono[1, p, ib]
+                    gd = cd * dip[0, p, ia] * dip[1, p, ib]
+                    a0, a1, a2 = force[p, 0] * gm, force[p, 1] * gm, force[p, 2] * gm
+                    if use_g:
+                        b0 = (gs[p, 0, 0] * dx + gs[p, 0, 1] * dy) * gd
+                        b1 = (gs[p, 1, 0] * dx + gs[p, 1, 1] * dy) * gd
+                        b2 = (gs[p, 2, 0] * dx + gs[p, 2, 1] * dy) * gd
+                        c0, c1, c2 = gs[p, 0, 2] * gd, gs[p, 1, 2] * gd, gs[p, 2, 2] * gd
+                        spread_dipole_row(f, i, j, iz0, d0, d1, ezm, ezd, ezz, a0, a1, a2, b0, b1, b2, c0, c1, c2, use_f)
+                        if use_f:
+                            spread_monopole_row(f, i, j, iz0, k0, d0, ezm, a0, a1, a2)
+                            spread_monopole_row(f, i, j, iz0, d1, k1, ezm, a0, a1, a2)
+                    else:
+                        spread_monopole_row(f, i, j, iz0, k0, k1, ezm, a0, a1, a2)
+
+
+@numba.njit(cache=True, parallel=True)
+def filter(start, count, disp, mono, dip, dipz, index, rows, norm_m, norm_d, weight, u, vel, amom):
+    """Filtered moments of the grid velocity u (3,nx,ny,nz), the adjoint of ``spread``.
+
+    vel (N,3) gets V = sum_q w u Delta (inside the cutoff); amom (N,3,3) gets
+    A_ij = sum_q w u_i (x_j - Y_j) Delta' (inside the dipole ball), so that
+    D_ij = int du_i/dx_j Delta' = A_ij / sigma'^2 (forcing.filter_points, by parts).  Along a
+    z-row the sums over the z profiles are formed first, then weighted by the row's in-plane
+    factors.  weight: the quadrature weight dx dy dz.
+    """
+    for p in numba.prange(count.shape[0]):
+        cm = weight * norm_m[p]
+        cd = weight * norm_d[p]
+        ezm, ezd, ezz = mono[2, p], dip[2, p], dipz[p]
+        iz0 = index[2, p, 0]
         v0 = v1 = v2 = 0.0
         a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
-        for a in range(dx.size):
-            for b in range(dy.size):
-                r2 = dx[a] * dx[a] + dy[b] * dy[b]
-                if r2 > rc2:
+        for ia in range(count[p, 0]):
+            i = index[0, p, ia]
+            for ib in range(count[p, 1]):
+                k0, k1, d0, d1 = row_ranges(rows, p, ia, ib)
+                if k1 <= k0:
                     continue
-                k0, k1 = row_range(pos[p, 2], r2, rc2, hz, loz, mz)
-                i, j = ix[a], iy[b]
-                sm0 = sm1 = sm2 = sd0 = sd1 = sd2 = sz0 = sz1 = sz2 = 0.0
-                c = k0
-                while c < k1:
-                    k = iz[c]
-                    seg = min(k1 - c, nz - k)
-                    for t in range(seg):
-                        q0, q1, q2 = ux[i, j, k + t], uy[i, j, k + t], uz[i, j, k + t]
-                        e1, e2, e3 = ezm[c + t], ezd[c + t], ezdd[c + t]
-                        sm0 += q0 * e1
-                        sm1 += q1 * e1
-                        sm2 += q2 * e1
-                        sd0 += q0 * e2
-                        sd1 += q1 * e2
-                        sd2 += q2 * e2
-                        sz0 += q0 * e3
-                        sz1 += q1 * e3
-                        if want_strain:
-                            sz2 += q2 * e3
-                    c += seg
-                gm = cm * exm[a] * eym[b]
-                gd = cd * exd[a] * eyd[b]
-                gx, gy = gd * dx[a], gd * dy[b]
-                v0 += gm * sm0
-                v1 += gm * sm1
-                v2 += gm * sm2
-                a00 += gx * sd0
-                a01 += gy * sd0
-                a02 += gd * sz0
-                a10 += gx * sd1
-                a11 += gy * sd1
-                a12 += gd * sz1
-                a20 += gx * sd2
-                a21 += gy * sd2
-                a22 += gd * sz2
+                j = index[1, p, ib]
+                m0, m1, m2, s0, s1, s2, z0, z1, z2 = filter_row(u, i, j, iz0, d0, d1, ezm, ezd, ezz, True)
+                if k0 < d0:
+                    n0, n1, n2 = filter_row(u, i, j, iz0, k0, d0, ezm, ezd, ezz, False)[:3]
+                    m0, m1, m2 = m0 + n0, m1 + n1, m2 + n2
+                if d1 < k1:
+                    n0, n1, n2 = filter_row(u, i, j, iz0, d1, k1, ezm, ezd, ezz, False)[:3]
+                    m0, m1, m2 = m0 + n0, m1 + n1, m2 + n2
+                gm = cm * mono[0, p, ia] * mono[1, p, ib]
+                gd = cd * dip[0, p, ia] * dip[1, p, ib]
+                gx, gy = gd * disp[0, p, ia], gd * disp[1, p, ib]
+                v0 += gm * m0
+                v1 += gm * m1
+                v2 += gm * m2
+                a00 += gx * s0
+                a01 += gy * s0
+                a02 += gd * z0
+                a10 += gx * s1
+                a11 += gy * s1
+                a12 += gd * z1
+                a20 += gx * s2
+                a21 += gy * s2
+                a22 += gd * z2
         vel[p, 0], vel[p, 1], vel[p, 2] = v0, v1, v2
         amom[p, 0, 0], amom[p, 0, 1], amom[p, 0, 2] = a00, a01, a02
         amom[p, 1, 0], amom[p, 1, 1], amom[p, 1, 2] = a10, a11, a12

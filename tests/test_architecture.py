@@ -23,6 +23,7 @@ LAYERS: list[list[str]] = [
     ["particles"],
     ["placement"],
     ["forcing"],                                                       # Gaussian envelopes, eq 2-6, 2-9
+    ["spectral_stencils"],                                             # per-configuration grid stencils
     ["fem.options", "fem.meshes", "fem.shapes", "fem.constraints", "fem.stencil_kernels", "fem.walls",
      "fem.gauge"],
     ["fem.quadrature"],

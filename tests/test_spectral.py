@@ -15,6 +15,7 @@ Independent truths used here:
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import pytest
 from scipy.special import erf
@@ -68,14 +69,14 @@ def rigid_sphere_shear_disturbance(x: np.ndarray, strain: np.ndarray, a: float) 
     return -(x @ strain.T) * (a**5 / r**5)[:, None] + x * (xex * (-2.5 * a**3 / r**5 + 2.5 * a**5 / r**7))[:, None]
 
 
-def pairs_within_cutoff(be: SpectralBackend, pos: np.ndarray, env: forcing.Envelopes):
-    """All (grid point, particle) pairs within the cutoff, minimum image: d (P,3), particle, point."""
+def pairs_within(be: SpectralBackend, pos: np.ndarray, cutoff: np.ndarray):
+    """All (grid point, particle) pairs within cutoff (N,), minimum image: d (P,3), particle, point."""
     x = be.grid_points().reshape(-1, 3)
     ds, ps, qs = [], [], []
     for p in range(pos.shape[0]):
         d = x - pos[p]
         d -= be.size * np.round(d / be.size)
-        inside = np.einsum("qi,qi->q", d, d) <= env.cutoff[p] ** 2
+        inside = np.einsum("qi,qi->q", d, d) <= cutoff[p] ** 2
         ds.append(d[inside])
         ps.append(np.full(inside.sum(), p))
         qs.append(np.nonzero(inside)[0])
@@ -98,39 +99,106 @@ def single_sphere_moments(length: float, n: int, pos, force, torque, a: float = 
 # ---------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("parallel, small_box", [(False, False), (True, False), (False, True)])
-def test_kernels_equal_forcing_definition(parallel, small_box):
-    """small_box: the cutoff (6 sigma = 3.7) exceeds half the box; the stencil is the minimum image."""
+@pytest.mark.parametrize("workers, small_box, dipole_truncation",
+                         [(1, False, None), (2, False, None), (1, True, None), (2, False, 6.0), (1, True, 6.5)])
+def test_kernels_equal_forcing_definition(workers, small_box, dipole_truncation):
+    """The grid kernels are forcing.spread / filter_points summed over the grid points of each ball.
+
+    small_box: the cutoff (6 sigma = 3.7) exceeds half the box; the stencil is the minimum image.
+    workers = 2: the spreading runs on two x slabs.  dipole_truncation: the dipole terms are cut on
+    their own ball (dipole_truncation * sigma') and the monopole on 6 sigma.
+    """
     rng = np.random.default_rng(3)
     size = np.array([7.0, 6.0, 6.5]) if small_box else np.array([38.0, 22.0, 24.0])
-    be = SpectralBackend(size, MU, (14, 12, 13) if small_box else (76, 44, 46), workers=2)  # dx = 0.5
+    be = SpectralBackend(size, MU, (14, 12, 13) if small_box else (76, 44, 46), workers=workers,
+                         dipole_truncation=dipole_truncation)  # dx = 0.5
     n = 16
-    pos = be.wrap_positions(rng.uniform(-0.2, 1.2, (n, 3)) * size)  # some outside the box: wrapped
+    positions = rng.uniform(-0.2, 1.2, (n, 3)) * size  # some outside the box: wrapped
     radii = rng.choice([0.8, 1.1], n)  # bidisperse
-    env = forcing.Envelopes.from_radii(radii)
+    st = be.stencils_for(positions, radii)
+    pos, env = st.pos, st.env  # the kernels' order
     force = rng.normal(size=(n, 3))
     dipole = rng.normal(size=(n, 3, 3))
     gs = -dipole / env.sigma_dipole[:, None, None] ** 2
-    if parallel:  # the coloured path is exercised, with two blocks of one colour side by side
-        # (block width 2 (ceil(cutoff/dx) + 1) + 1 = 19 points for the 6 sigma = 3.7 cutoff)
-        assert be.spreading_blocks(pos, env.cutoff.max()).colors.shape == (4, 2)
-    grid = be.spread_to_grid(pos, env, force, gs, parallel=parallel).copy()
+    assert st.slab_start.size - 1 == min(workers, numba.config.NUMBA_NUM_THREADS)
+    cut_d = env.cutoff if dipole_truncation is None else dipole_truncation * env.sigma_dipole
+    if dipole_truncation is not None:
+        assert st.dipole_points() < st.points()
+    grid = be.spread_to_grid(st, force, gs).copy()
 
-    d, part, q = pairs_within_cutoff(be, pos, env)
+    d, part, q = pairs_within(be, pos, env.cutoff)
+    dd, part_d, q_d = pairs_within(be, pos, cut_d)
     ref = np.zeros((np.prod(be.grid), 3))
-    np.add.at(ref, q, forcing.spread(d, part, env, force, dipole))
+    np.add.at(ref, q, forcing.spread(d, part, env, force, None))
+    np.add.at(ref, q_d, forcing.spread(dd, part_d, env, None, dipole))
     # the same sums in another order: agreement to round-off of the largest density
     assert np.abs(np.moveaxis(grid.reshape(3, -1), 0, 1) - ref).max() <= 1e-13 * np.abs(ref).max()
+    only_g = be.spread_to_grid(st, np.zeros((n, 3)), gs, use_f=False).copy()
+    ref_g = np.zeros_like(ref)
+    np.add.at(ref_g, q_d, forcing.spread(dd, part_d, env, None, dipole))
+    assert np.abs(np.moveaxis(only_g.reshape(3, -1), 0, 1) - ref_g).max() <= 1e-13 * np.abs(ref_g).max()
 
     u = rng.normal(size=(3,) + be.grid)
-    weight = np.full(q.size, np.prod(be.spacing))
-    want = forcing.filter_points(d, part, weight, np.moveaxis(u.reshape(3, -1), 0, 1)[q], env)
-    got = be.filter_grid(u, pos, env)
-    for g, w in ((got.velocity, want.velocity), (got.angular_velocity, want.angular_velocity), (got.strain, want.strain)):
+    flat = np.moveaxis(u.reshape(3, -1), 0, 1)
+    want_v = forcing.filter_points(d, part, np.full(q.size, np.prod(be.spacing)), flat[q], env).velocity
+    want = forcing.filter_points(dd, part_d, np.full(q_d.size, np.prod(be.spacing)), flat[q_d], env)
+    got = be.filter_grid(u, st)
+    for g, w in ((got.velocity, want_v), (got.angular_velocity, want.angular_velocity), (got.strain, want.strain)):
         assert np.abs(g - w).max() <= 1e-13 * np.abs(w).max()
-    no_strain = be.filter_grid(u, pos, env, want_strain=False)
+    no_strain = be.filter_grid(u, st, want_strain=False)
     assert no_strain.strain is None
     assert np.abs(no_strain.angular_velocity - want.angular_velocity).max() <= 1e-13 * np.abs(want.angular_velocity).max()
+
+
+def test_cached_stencils_equal_fresh_ones():
+    """Solves reuse the stencils of an unchanged configuration and rebuild them when it moves.
+
+    A cached solve, a solve after the particles moved and came back, and a new backend's solve
+    do the same sums in the same order: equal to round-off (the slabs fix the order of the sums
+    at each grid point, so they are in fact bitwise equal).
+    """
+    rng = np.random.default_rng(12)
+    be = SpectralBackend([10.0, 11.0, 12.0], MU, (30, 32, 36), workers=2)
+    n = 12
+    pos, radii = rng.uniform(0, 10, (n, 3)), rng.choice([0.8, 1.0], n)
+    force, dipole = rng.normal(size=(n, 3)), rng.normal(size=(n, 3, 3))
+    first = be.solve(pos, radii, force, dipole)
+    cached = be.solve(pos.copy(), radii, force, dipole)
+    assert be.stencil_builds == 1
+    moved = be.solve(pos + rng.normal(scale=0.3, size=pos.shape), radii, force, dipole)
+    back = be.solve(pos, radii, force, dipole)
+    assert be.stencil_builds == 3 and be.solves == 4
+    fresh = SpectralBackend([10.0, 11.0, 12.0], MU, (30, 32, 36), workers=2).solve(pos, radii, force, dipole)
+    for m in (cached, back, fresh):
+        for a, b in ((m.velocity, first.velocity), (m.angular_velocity, first.angular_velocity), (m.strain, first.strain)):
+            assert np.abs(a - b).max() <= 1e-14 * np.abs(b).max()
+    assert np.abs(moved.velocity - first.velocity).max() > 1e-3 * np.abs(first.velocity).max()
+    # other radii at the same positions are another configuration
+    be.solve(pos, radii * 1.1, force, dipole)
+    assert be.stencil_builds == 4
+
+
+def test_dipole_ball_against_fourier_sums():
+    """A dipole ball of 7 sigma' keeps the periodic moments of tests/fourier_fcm.py (exact lattice sums).
+
+    The dipole's second moment beyond a ball of R sigma' is the chi-5 tail, ~ R^3 exp(-R^2/2)
+    = 8e-9 at R = 7 (the default ball, 6 sigma = 7.4 sigma', 1e-9); here sigma'/dx = 1.37-1.5
+    and the grid's own error, ~ exp(-pi^2 sigma'^2/dx^2) times an algebraic prefactor, is what
+    remains: measured 1.0e-7 with either ball.
+    """
+    from fourier_fcm import moments as fourier_moments
+
+    rng = np.random.default_rng(21)
+    length, n = 12.0, 40
+    count = 6
+    pos, radii = rng.uniform(0, length, (count, 3)), rng.choice([0.9, 1.0], count)
+    force, dipole = rng.normal(size=(count, 3)), rng.normal(size=(count, 3, 3))
+    exact = fourier_moments([length] * 3, MU, pos, radii, force, dipole)
+    for dip in (None, 7.0):
+        be = SpectralBackend([length] * 3, MU, (n, n, n), dipole_truncation=dip)
+        m = be.solve(pos, radii, force, dipole)
+        for a, b in ((m.velocity, exact.velocity), (m.angular_velocity, exact.angular_velocity), (m.strain, exact.strain)):
+            assert np.abs(a - b).max() <= 3e-7 * np.abs(b).max()  # 3x the grid error measured
 
 
 def test_solve_is_adjoint_of_itself():
@@ -431,6 +499,9 @@ def test_fields_and_report():
     rep = be.report()
     assert rep["backend"] == "spectral" and rep["grid"] == [16, 18, 20] and rep["solves"] == 1
     assert rep["points"] == 16 * 18 * 20 and rep["last_timings_s"]["total"] > 0
+    # the cost a run saw: mean phases, the bare FFTs timed at construction and their ratio
+    assert rep["bare_fft_s"] > 0 and rep["mean_timings_s"]["total"] > 0
+    assert rep["solve_over_bare_fft"] == pytest.approx(rep["mean_timings_s"]["total"] / rep["bare_fft_s"])
 
 
 def test_warnings():

@@ -1,0 +1,143 @@
+"""Per-configuration stencils of the spectral FCM, built once and shared by every solve there.
+
+The rigidity iteration (``mobility.solve_mobility``) solves the same configuration many times
+with different stresslets.  Everything that depends on the positions and radii only is built
+here once: the particles' space-filling-curve order, their envelopes, the per-axis windows,
+displacements and 1D Gaussian factors of both widths, the z range of every stencil row inside
+the truncation sphere and inside the dipole ball, the normalisations, and the particle lists of
+the x slabs that the threads of the spreading own (``spectral_kernels``).  ``Stencils.matches``
+is the cheap check that the positions have not changed.
+
+The sphere of the monopole is ``truncation * sigma`` (eq 2-6 truncated, as ``forcing`` defines
+it); the dipole terms may be cut on their own, smaller ball ``dipole_truncation * sigma'``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import spectral_kernels
+from .forcing import Envelopes
+
+#: Width of the Morton-curve cells in grid points (particles within a cell stay together).
+MORTON_CELL_POINTS = 4
+
+
+@dataclass
+class Stencils:
+    """Stencils of N particles on one grid, in the spatial order the kernels visit them.
+
+    Attributes:
+        positions, radii: (N,3), (N,) the configuration as the caller gave it (the cache key).
+        order: (N,) permutation of the caller's particles into the kernels' order; ``inverse``
+            its inverse.
+        pos: (N,3) positions wrapped into the box, in kernel order.
+        env: envelopes in kernel order; dipole_cutoff (N,) the dipole ball's radius.
+        start, count: (N,3) first unwrapped index and length of each axis window.
+        disp, mono, dip: (3,N,M) displacements and 1D factors of widths sigma and sigma'.
+        dipz: (N,M) dip * disp along z; index: (3,N,M) wrapped grid indices.
+        rows: (N,M,M,4) z ranges of each row in the cutoff and the dipole ball (``ROW_*``).
+        norm_m, norm_d: (N,) (2 pi sigma^2)^-3/2 and (2 pi sigma'^2)^-3/2.
+        slab_start, slab_particles: CSR lists of the particles reaching each x slab.
+    """
+
+    positions: np.ndarray
+    radii: np.ndarray
+    order: np.ndarray
+    inverse: np.ndarray
+    pos: np.ndarray
+    env: Envelopes
+    dipole_cutoff: np.ndarray
+    start: np.ndarray
+    count: np.ndarray
+    disp: np.ndarray
+    mono: np.ndarray
+    dip: np.ndarray
+    dipz: np.ndarray
+    index: np.ndarray
+    rows: np.ndarray
+    norm_m: np.ndarray
+    norm_d: np.ndarray
+    slab_start: np.ndarray
+    slab_particles: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return self.pos.shape[0]
+
+    def matches(self, positions: np.ndarray, radii: np.ndarray) -> bool:
+        """True when positions (N,3) and radii (N,) are exactly those the stencils were built for."""
+        return (positions.shape == self.positions.shape and np.array_equal(positions, self.positions)
+                and np.array_equal(radii, self.radii))
+
+    def points(self) -> int:
+        """Grid points inside the truncation spheres, summed over particles."""
+        r = self.rows
+        return int(np.sum(np.maximum(r[..., spectral_kernels.ROW_K1] - r[..., spectral_kernels.ROW_K0], 0)))
+
+    def dipole_points(self) -> int:
+        """Grid points inside the dipole balls, summed over particles."""
+        r = self.rows
+        return int(np.sum(r[..., spectral_kernels.ROW_D1] - r[..., spectral_kernels.ROW_D0]))
+
+
+def morton_order(pos: np.ndarray, cell: np.ndarray) -> np.ndarray:
+    """Permutation (N,) of pos (N,3) along a Morton (Z-order) curve of cells of widths cell (3,)."""
+    cells = (pos / cell).astype(np.int64)
+    key = np.zeros(pos.shape[0], dtype=np.int64)
+    for bit in range(20):
+        for axis in range(3):
+            key |= ((cells[:, axis] >> bit) & 1) << (3 * bit + axis)
+    return np.argsort(key, kind="stable")
+
+
+def build_stencils(
+    positions: np.ndarray,
+    radii: np.ndarray,
+    size: np.ndarray,
+    grid: tuple[int, int, int],
+    truncation: float,
+    dipole_truncation: float | None,
+    slabs: int,
+) -> Stencils:
+    """Stencils of particles at positions (N,3) with radii (N,) on a grid of a periodic box.
+
+    dipole_truncation: the dipole ball in units of sigma' (None: the monopole's cutoff
+    ``truncation * sigma``; never larger than it).  slabs: x slabs of the parallel spreading
+    (one per thread).
+    """
+    positions = np.array(positions, dtype=float).reshape(-1, 3)
+    radii = np.array(np.broadcast_to(np.asarray(radii, dtype=float), positions.shape[:1]))
+    spacing = size / np.asarray(grid)
+    wrapped = np.mod(positions, size)
+    # Particles are visited in a space-filling-curve order: neighbours share grid cache lines.
+    order = morton_order(wrapped, MORTON_CELL_POINTS * spacing)
+    inverse = np.empty_like(order)
+    inverse[order] = np.arange(order.size)
+    pos = np.ascontiguousarray(wrapped[order])
+    env = Envelopes.from_radii(radii[order], truncation)
+    cut_d = env.cutoff if dipole_truncation is None else np.minimum(dipole_truncation * env.sigma_dipole, env.cutoff)
+    n = pos.shape[0]
+    width = max(min(2 * math.floor(float(env.cutoff.max(initial=0.0)) / h) + 2, g) for h, g in zip(spacing, grid))
+    start, count = np.zeros((n, 3), np.int64), np.zeros((n, 3), np.int64)
+    disp, mono, dip = (np.zeros((3, n, width)) for _ in range(3))
+    dipz = np.zeros((n, width))
+    index = np.zeros((3, n, width), np.int64)
+    rows = np.zeros((n, width, width, 4), np.int32)
+    h = tuple(float(x) for x in spacing)
+    if n:
+        spectral_kernels.build_stencils(pos, env.sigma, env.sigma_dipole, env.cutoff, np.ascontiguousarray(cut_d), h,
+                                        tuple(grid), start, count, disp, mono, dip, dipz, index, rows)
+    member = spectral_kernels.slab_membership(index[0], count[:, 0], grid[0], slabs)
+    lists = [np.flatnonzero(member[:, s]) for s in range(slabs)]
+    slab_start = np.concatenate([[0], np.cumsum([len(x) for x in lists])]).astype(np.int64)
+    slab_particles = np.concatenate(lists).astype(np.int64) if lists else np.zeros(0, np.int64)
+    return Stencils(
+        positions=positions, radii=radii, order=order, inverse=inverse, pos=pos, env=env,
+        dipole_cutoff=np.asarray(cut_d), start=start, count=count, disp=disp, mono=mono, dip=dip, dipz=dipz,
+        index=index, rows=rows, norm_m=(2.0 * np.pi * env.sigma**2) ** -1.5,
+        norm_d=(2.0 * np.pi * env.sigma_dipole**2) ** -1.5, slab_start=slab_start, slab_particles=slab_particles,
+    )
