@@ -15,6 +15,13 @@ TRUNCATION = 6.0
 RIGIDITY_RTOL = 1e-6
 #: Conjugate-gradient iterations allowed for the rigidity condition.
 RIGIDITY_MAXITER = 200
+#: With lubrication: one GMRES for the rigidity and pair conditions together ("coupled"), or a
+#: rigidity CG inside every lubrication GMRES step ("nested").  200 spheres at phi = 0.35, 12
+#: steps: 13.5 against 98.5 rigidity iterations per evaluation (benchmarks/rigidity_study.py).
+RIGIDITY_SCHEME = "coupled"
+#: Preconditioner of the rigidity iteration: block Jacobi over the closest pairs ("pairs") or
+#: none.  200 spheres at phi = 0.35 after 60 steps: cond 18.9 -> 4.8 (fcmfem/preconditioner.py).
+RIGIDITY_PRECONDITIONER = "pairs"
 
 #: Krylov relative tolerance of the FE Stokes solve (fieldsplit MINRES).
 FEM_RTOL = 1e-8

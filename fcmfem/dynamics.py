@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import defaults, interactions
+from .coupled import RIGIDITY_SCHEMES, PairGuess, coupled_lubricated_mobility
 from .mobility import FieldFlow, MobilityResult, ShearFlow, background_flow, solve_mobility
 
 log = logging.getLogger(__name__)
@@ -76,6 +77,13 @@ class FCMModel:
         dipole: "none" | "torque" | "stresslet".
         repulsion: {"force": F_ref, "range": R_ref in radii} or None (eq 2-30).
         lubrication: {"range": in radii} or None (section 3-5).
+        rigidity_scheme: with lubrication and stresslets, "coupled" solves the rigidity and the
+            lubrication conditions in one GMRES (``coupled.py``), "nested" runs a rigidity CG for
+            every step of the lubrication GMRES (``lubrication.lubricated_mobility``).
+        rigidity_preconditioner: "pairs" (``preconditioner.py``) or "none".
+        stats_counters: Stokes solves, rigidity iterations (CG, or coupled GMRES, products),
+            evaluations, mobility calls and evaluations whose iteration stopped unconverged,
+            summed over the run (``solver_summary`` adds the ratios).
     """
 
     backend: object
@@ -90,7 +98,14 @@ class FCMModel:
     final_field: bool = False  # leave the backend's field the total flow (fields, pictures)
     rigidity_rtol: float = defaults.RIGIDITY_RTOL
     rigidity_maxiter: int = defaults.RIGIDITY_MAXITER
-    stats_counters: dict = field(default_factory=lambda: {"solves": 0, "rigidity_iterations": 0})
+    rigidity_scheme: str = defaults.RIGIDITY_SCHEME
+    rigidity_preconditioner: str = defaults.RIGIDITY_PRECONDITIONER
+    stats_counters: dict = field(default_factory=lambda: dict.fromkeys(COUNTERS, 0))
+    pair_guess: PairGuess | None = field(default=None, repr=False)  # the last evaluation's pair velocities
+
+    def __post_init__(self) -> None:
+        if self.rigidity_scheme not in RIGIDITY_SCHEMES:
+            raise ValueError(f"rigidity_scheme must be one of {RIGIDITY_SCHEMES}, got {self.rigidity_scheme!r}")
 
     @property
     def background(self) -> ShearFlow | FieldFlow:
@@ -114,10 +129,26 @@ class FCMModel:
             return solve_mobility(
                 self.backend, positions, self.radii, f, t, self.background, self.dipole,
                 rtol=self.rigidity_rtol, maxiter=self.rigidity_maxiter, initial_stresslet=guess,
-                final_field=self.final_field,
+                final_field=self.final_field, preconditioner=self.rigidity_preconditioner,
             )
 
-        if self.lubrication is not None and n > 1:
+        calls = 1
+        if self.lubrication is not None and n > 1 and self.dipole == "stresslet" and self.rigidity_scheme == "coupled":
+            # the previous evaluation's pair forces start a time series' next one, as its
+            # stresslets do (a guess is given only for a nearby configuration)
+            lub = coupled_lubricated_mobility(
+                self.backend, self.domain, positions, self.radii, self.viscosity, force, self.torque,
+                self.background, self.lubrication["range"], rtol=self.rigidity_rtol,
+                maxiter=self.rigidity_maxiter, initial_stresslet=guess,
+                initial_pairs=self.pair_guess if guess is not None else None, final_field=self.final_field,
+                preconditioner=self.rigidity_preconditioner,
+            )
+            self.pair_guess = lub.pair_velocity
+            result = lub.mobility
+            pair_dipole += lub.dipole
+            close += lub.pairs
+            force = force + lub.pair_forces.particle_forces(n)
+        elif self.lubrication is not None and n > 1:
             lub = interactions.lubricated_mobility(
                 mobility, self.domain, positions, self.radii, self.viscosity, force, self.torque,
                 self.lubrication["range"], dipole=self.dipole,
@@ -126,11 +157,45 @@ class FCMModel:
             pair_dipole += lub.dipole
             close += lub.pairs
             force = force + lub.pair_forces.particle_forces(n)
+            calls = result.info["lubrication_mobility_calls"]
         else:
             result = mobility(force, self.torque)
-        self.stats_counters["solves"] += result.solves
-        self.stats_counters["rigidity_iterations"] += result.iterations
+        counters = self.stats_counters
+        counters["solves"] += result.solves
+        counters["rigidity_iterations"] += result.iterations
+        counters["evaluations"] = counters.get("evaluations", 0) + 1
+        counters["mobility_calls"] = counters.get("mobility_calls", 0) + calls
+        if not result.info.get("converged", True):
+            counters["rigidity_unconverged"] = counters.get("rigidity_unconverged", 0) + 1
         return Evaluation(result, pair_dipole, close, force)
+
+    def solver_summary(self) -> dict:
+        """The run's solver counters for results.json, with their ratios and the volume fraction.
+
+        ``rigidity_iterations_per_evaluation`` counts every rigidity product of an evaluation
+        (all mobility calls of a nested lubrication GMRES; the coupled GMRES's iterations);
+        ``rigidity_iterations_per_call`` divides by the mobility calls instead.
+        """
+        c = {**dict.fromkeys(COUNTERS, 0), **self.stats_counters}
+        per = (lambda k: c["rigidity_iterations"] / c[k] if c[k] else None)
+        volume = getattr(self.domain, "volume", None)
+        phi = float(np.sum(4.0 / 3.0 * np.pi * np.asarray(self.radii) ** 3) / volume()) if callable(volume) else None
+        return {**c, "rigidity_scheme": self.rigidity_scheme, "rigidity_preconditioner": self.rigidity_preconditioner,
+                "rigidity_iterations_per_evaluation": per("evaluations"),
+                "rigidity_iterations_per_call": per("mobility_calls"), "volume_fraction": phi}
+
+
+#: Counters of ``FCMModel.stats_counters`` (integers: they are checkpointed).
+COUNTERS = ("solves", "rigidity_iterations", "evaluations", "mobility_calls", "rigidity_unconverged")
+
+
+def rigidity_warnings(counters: dict) -> list[str]:
+    """A warning line for results.json when some rigidity iteration stopped at maxiter unconverged."""
+    bad = int(counters.get("rigidity_unconverged", 0))
+    if bad == 0:
+        return []
+    return [f"the rigidity iteration reached solver.rigidity_maxiter without meeting solver.rigidity_rtol in {bad} of "
+            f"{int(counters.get('evaluations', 0))} evaluations: raise rigidity_maxiter or lower time.dt"]
 
 
 # ----------------------------------------------------------------------------------------

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import placement
 from .backends import make_backend, model_description
-from .dynamics import SCHEME_ORDER, Evaluation, FCMModel, TrajectoryState, advance
+from .dynamics import SCHEME_ORDER, Evaluation, FCMModel, TrajectoryState, advance, rigidity_warnings
 from .forcing import dipole_tensor
 from .lubrication import overlap_report, reset_overlaps
 from .mobility import ShearFlow, solve_mobility
@@ -49,6 +49,8 @@ def build_model(scene: Scene, state: Particles, backend=None) -> FCMModel:
         lubrication=scene.model.get("lubrication"),
         rigidity_rtol=scene.solver["rigidity_rtol"],
         rigidity_maxiter=scene.solver["rigidity_maxiter"],
+        rigidity_scheme=scene.solver["rigidity_scheme"],
+        rigidity_preconditioner=scene.solver["rigidity_preconditioner"],
     )
 
 
@@ -100,6 +102,9 @@ def run_fcm_static(scene: Scene, state: Particles, out: Path | None = None) -> d
     if backend is None:
         statistics = {}
     solver = backend.report() if backend is not None else {"backend": "none", "reason": "nothing forces the fluid"}
+    if backend is not None:
+        solver.update(model.solver_summary())
+        warnings += rigidity_warnings(model.stats_counters)
     solver.update({"stokes_solves": result.solves, "rigidity_iterations": result.iterations,
                    "rigidity_residual": result.residual})
     if backend is not None and scene.output["fields"] and out is not None:
@@ -337,7 +342,8 @@ def run_fcm_static_samples(scene: Scene, state: Particles) -> dict:
     mob = ev.mobility
     return run_results(positions, state.radii, {**model_description(scene), "mode": "static", "samples": samples},
                        res, run_timing(setup_s, solve_s, 0, state.n * samples),
-                       {**model.backend.report(), **model.stats_counters}, warnings,
+                       {**model.backend.report(), **model.solver_summary()},
+                       warnings + rigidity_warnings(model.stats_counters),
                        mob.velocity, mob.angular_velocity, mob.stresslet)
 
 
@@ -382,8 +388,8 @@ def run_fcm_dynamics(scene: Scene, state: Particles, out: Path, resume: bool = F
             traj_state.positions, state.radii, model_description(scene),
             {**stats.results(), **vessel_results(vstats, model)},
             run_timing(setup_s, solve_s, traj_state.step, state.n * traj_state.step),
-            {**model.backend.report(), **model.stats_counters},
-            warnings + overlap_warning(traj_state) + overlap_report(),
+            {**model.backend.report(), **model.solver_summary()},
+            warnings + overlap_warning(traj_state) + overlap_report() + rigidity_warnings(model.stats_counters),
             mob.velocity if mob else None, mob.angular_velocity if mob else None, mob.stresslet if mob else None,
             time=traj_state.time, lees_edwards_offset=model.domain.offset,
         )

@@ -438,7 +438,8 @@ def lubricated_mobility(
     final = dataclasses.replace(
         last, velocity=out.velocity, angular_velocity=out.angular_velocity, stresslet=out.stresslet,
         solves=sum(c.solves for c in calls), iterations=sum(c.iterations for c in calls),
-        info={**last.info, "lubrication_pairs": len(out.pair_forces),
+        info={**last.info, "converged": all(c.info.get("converged", True) for c in calls),
+              "lubrication_pairs": len(out.pair_forces),
               "lubrication_mobility_calls": out.mobility_calls, "lubrication_residual": out.residual},
     )
     return LubricatedMobility(final, out.pair_forces, out.iterations)

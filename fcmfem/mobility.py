@@ -26,6 +26,7 @@ import numpy as np
 
 from . import defaults
 from .forcing import Moments, dipole_tensor, from_traceless5, to_traceless5
+from .preconditioner import PRECONDITIONERS, pair_preconditioner
 
 log = logging.getLogger(__name__)
 
@@ -122,6 +123,8 @@ class MobilityResult:
         solves: number of Stokes solves performed.
         iterations: rigidity (CG) iterations.
         residual: final relative residual of the rigidity condition.
+        info: ``converged`` (False when the iteration stopped at maxiter above its tolerance)
+            and what a wrapper adds (lubrication pairs and calls, the rigidity scheme).
     """
 
     velocity: np.ndarray
@@ -149,6 +152,7 @@ def solve_mobility(
     maxiter: int = defaults.RIGIDITY_MAXITER,
     initial_stresslet: np.ndarray | None = None,
     final_field: bool = False,
+    preconditioner: str = defaults.RIGIDITY_PRECONDITIONER,
 ) -> MobilityResult:
     """Solve the FCM mobility problem for N particles.
 
@@ -169,6 +173,8 @@ def solve_mobility(
         final_field: leave the backend's last field the total disturbance (one more solve),
             for pictures and field output; otherwise the motion is assembled from the
             iteration's own solves.
+        preconditioner: "pairs" (block Jacobi over the closest pairs, ``preconditioner.py``)
+            or "none" (plain CG); the tolerance means the same with either.
 
     Only what the scene needs is computed: no Stokes solve when nothing forces the fluid,
     no iteration when no particle feels a strain.  The forces, torques and starting stresslets
@@ -178,6 +184,8 @@ def solve_mobility(
     """
     if dipole not in DIPOLE_MODELS:
         raise ValueError(f"dipole must be one of {DIPOLE_MODELS}, got {dipole!r}")
+    if preconditioner not in PRECONDITIONERS:
+        raise ValueError(f"preconditioner must be one of {PRECONDITIONERS}, got {preconditioner!r}")
     positions = np.asarray(positions, dtype=float)
     n = positions.shape[0]
     radii = np.broadcast_to(np.asarray(radii, dtype=float), (n,)).copy()
@@ -200,13 +208,17 @@ def solve_mobility(
         m = Moments(np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3, 3)))
 
     c = np.zeros((n, 5)) if c0 is None else c0
-    iterations, residual = 0, 0.0
+    iterations, residual, converged = 0, 0.0, True
     if want_rigid:
         scale = strain_scale(background.rate, bg.velocity + m.velocity, bg.angular_velocity + m.angular_velocity,
                              radii)
-        c, m, iterations, residual, nsolve = _rigidity_cg(backend, positions, radii, bg, m, c, rtol, scale, maxiter)
+        precond = (pair_preconditioner(backend, positions, radii, getattr(backend, "viscosity", 1.0)).apply
+                   if preconditioner == "pairs" else None)
+        c, m, iterations, residual, nsolve = _rigidity_cg(backend, positions, radii, bg, m, c, rtol, scale, maxiter,
+                                                          precond)
         solves += nsolve
-        if iterations >= maxiter:
+        converged = bool(iterations < maxiter or residual <= rtol)
+        if not converged:
             log.warning("rigidity iteration reached maxiter=%d, residual %.2e", maxiter, residual)
         if final_field and nsolve:
             m = backend.solve(positions, radii, force, _dipoles(torque, c, n), want_strain=True)
@@ -221,6 +233,7 @@ def solve_mobility(
         solves=solves,
         iterations=iterations,
         residual=float(residual),
+        info={"converged": converged},
     )
 
 
@@ -266,8 +279,11 @@ INNER_MAX_RTOL = 1e-2
 
 
 def _rigidity_cg(backend, positions, radii, bg: Moments, m: Moments, c: np.ndarray, rtol: float, scale: float,
-                 maxiter: int):
-    """CG on A c = to5(E_bg + E_0), A c = -to5(E[S(c)]), started at c with moments m of its flow.
+                 maxiter: int, precond=None):
+    """(P)CG on A c = to5(E_bg + E_0), A c = -to5(E[S(c)]), started at c with moments m of its flow.
+
+    ``precond``: z = M^-1 r for residuals (N,5), SPD (``preconditioner.PairPreconditioner.apply``),
+    or None for plain CG.  The stopping test is on the unpreconditioned residual either way.
 
     ``m`` are the disturbance moments of the forces, torques and stresslets S(c) together, so
     the first residual is r = to5(E_bg + E[m]) at no extra solve.  Each product A p is one
@@ -277,8 +293,10 @@ def _rigidity_cg(backend, positions, radii, bg: Moments, m: Moments, c: np.ndarr
     """
     solves = 0
     r = to_traceless5(bg.strain + m.strain)
-    p = r.copy()
+    z = r.copy() if precond is None else precond(r)
+    p = z.copy()
     rr = float(np.vdot(r, r))
+    rz = float(np.vdot(r, z))
     it = 0
     while np.sqrt(rr) > rtol * scale and it < maxiter:
         # inexact products (Bouras & Fraysse 2005): an error e|A p| in a product shifts the
@@ -288,13 +306,14 @@ def _rigidity_cg(backend, positions, radii, bg: Moments, m: Moments, c: np.ndarr
         mp = backend.solve(positions, radii, None, from_traceless5(p), want_strain=True, rtol=inner)
         solves += 1
         ap = -to_traceless5(mp.strain)
-        alpha = rr / float(np.vdot(p, ap))
+        alpha = rz / float(np.vdot(p, ap))
         c = c + alpha * p
         m = _add_scaled(m, alpha, mp)
         r = r - alpha * ap
-        rr_new = float(np.vdot(r, r))
-        p = r + (rr_new / rr) * p
-        rr = rr_new
+        z = r if precond is None else precond(r)
+        rz_new = float(np.vdot(r, z))
+        p = z + (rz_new / rz) * p
+        rr, rz = float(np.vdot(r, r)), rz_new
         it += 1
     residual = np.sqrt(rr) / scale if scale > 0 else 0.0
     log.debug("rigidity CG: %d iterations, relative residual %.2e", it, residual)

@@ -99,6 +99,8 @@ SCHEMA: dict[str, dict[str, tuple[str, Any]]] = {
         "petsc_options": ("table", None),
         "rigidity_rtol": ("float+", defaults.RIGIDITY_RTOL),
         "rigidity_maxiter": ("int+", defaults.RIGIDITY_MAXITER),
+        "rigidity_scheme": ("str:nested|coupled", defaults.RIGIDITY_SCHEME),
+        "rigidity_preconditioner": ("str:none|pairs", defaults.RIGIDITY_PRECONDITIONER),
     },
     "time": {
         "steps": ("int0+", 0),

@@ -31,9 +31,11 @@ LAYERS: list[list[str]] = [
     ["fem.backend", "spectral"],                                       # the two Stokes backends
     ["fem"],
     ["stokes"],                                                        # the FE backend's historical name
+    ["preconditioner"],                                                # pair blocks of the rigidity matrix
     ["mobility"],                                                      # rigidity iteration, eq 2-11
     ["pairs"],
     ["repulsion", "lubrication"],
+    ["coupled"],                                                       # rigidity + lubrication in one GMRES
     ["interactions"],
     ["stats.estimators", "stats.pairs", "stats.diffusion", "stats.viscosity", "stats.sums", "stats.vessel"],
     ["stats.accumulator"],
