@@ -102,6 +102,43 @@ def couette_rows(d: dict) -> list[dict]:
                 c["wall_viscosity"], c["effective_viscosity"], "reported", None, "sampling of a dynamic run")]
 
 
+def stability_rows(d: dict) -> list[dict]:
+    out = []
+    for r in d["ab4"]:
+        lo, hi = r["largest_stable"], r["smallest_unstable"]
+        out.append(row(f"AB4 + barrier, phi = {r['phi']}, seed {r['seed']}: measured stability limit / estimate",
+                       "stability.StabilityMonitor: linear limit with the many-body FCM mobility",
+                       f"{lo} .. {hi}", 1.0, "stable up to >= 1.0 x, unstable by 2.5 x",
+                       lo is not None and hi is not None and lo >= 1.0 and hi <= 2.5,
+                       "the warning fires above 1.0 x: conservative, never late"))
+    c = d["contact"]
+    out.append(row("two spheres pushed together, no barrier: deepest overlap (radii)", "FCM spheres interpenetrate; "
+                   "the run must report it", c["none"]["min_gap"], None, "< 0 (detected)", c["none"]["min_gap"] < 0,
+                   "tests/test_stability.py pins the warning"))
+    out.append(row("two spheres pushed together, thesis-like barrier: smallest gap (radii)", "the barrier keeps a gap",
+                   c["barrier"]["min_gap"], None, "> 0", c["barrier"]["min_gap"] > 0, ""))
+    return out
+
+
+def lammps_rows(d: dict) -> list[dict]:
+    out = []
+    by = {(r["code"], r["n"]): r for r in d["records"]}
+    for n in sorted({r["n"] for r in d["records"]}):
+        lmp, dps = by.get(("lammps", n)), by.get(("dps", n))
+        if not (lmp and dps):
+            continue
+        speed = lmp["s_per_strain"] / dps["s_per_strain"]
+        out.append(row(f"DPS vs LAMMPS granular, N = {n}: speed-up per strain unit (same run, one core)",
+                       "LAMMPS gran/hooke, benchmarks/lammps/shear.in", speed, 15.0, ">= 15", speed >= 15.0,
+                       "the issue's target"))
+        tl, td = lmp["temperature"], dps["temperature"]
+        sig = (tl["stderr"] ** 2 + td["stderr"] ** 2) ** 0.5
+        out.append(row(f"DPS vs LAMMPS granular, N = {n}: granular temperature T/(gamma a)^2", "LAMMPS soft spheres",
+                       td["mean"], tl["mean"], f"2 sigma = {2 * sig:.2f}", None,
+                       "soft contacts run ~2% cooler; reported"))
+    return out
+
+
 @dataclass
 class Study:
     """A benchmark command whose data file the report reads (``minutes``: its run time here)."""
@@ -120,6 +157,9 @@ STUDIES = [
     Study("sedimentation", ["benchmarks/sedimentation_study.py", "--seeds", "8", "--count", "128"],
           "sedimentation.json", sedimentation_rows, ["hindered_settling.png"], "sedimentation.md", 3),
     Study("inelastic", ["benchmarks/inelastic_study.py"], "inelastic.json", inelastic_rows, [], "dps.md", 10),
+    Study("stability", ["benchmarks/stability_study.py"], "stability.json", stability_rows, ["stability_ab4.png"],
+          "validation.md", 10),
+    Study("dps-lammps", ["benchmarks/dps_lammps.py"], "dps_lammps.json", lammps_rows, ["dps_lammps.png"], "dps.md", 15),
     Study("couette", ["benchmarks/couette_study.py"], "couette_study.json", couette_rows,
           ["couette_profiles.png", "couette_flow_midplane.png"], "couette.md", 30),
 ]

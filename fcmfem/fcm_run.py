@@ -28,6 +28,7 @@ from .particles import Particles, overlaps
 from .results import run_results, run_timing
 from .scene import Scene
 from .scene_checks import checkpoint_identity
+from .stability import StabilityMonitor
 from .stats import SuspensionStatistics, effective_viscosity, rotation_fluctuations, velocity_fluctuations
 from .stats.vessel import VesselStatistics
 from .trajectory import TrajectoryWriter
@@ -366,6 +367,7 @@ def run_fcm_dynamics(scene: Scene, state: Particles, out: Path, resume: bool = F
     setup_s = time.perf_counter() - t_setup
     dt, steps, every = scene.dt, scene.time["steps"], scene.output["every"]
     order = SCHEME_ORDER[scene.time["scheme"]]
+    monitor = StabilityMonitor(dt, order, "dipole" if model.dipole == "stresslet" else "monopole")
     stats = new_statistics(scene, state, model.domain)
     vstats = new_vessel_statistics(scene, state, model.domain)
     traj = TrajectoryWriter(out / "trajectory.xyz") if scene.output["trajectory"] else None
@@ -373,6 +375,7 @@ def run_fcm_dynamics(scene: Scene, state: Particles, out: Path, resume: bool = F
     ckpt_path = out / "checkpoint.npz"
     if resume:
         traj_state, stats, solve_s_before, vstats = _resume(ckpt_path, state, model, traj, vstats)
+        monitor.restore(checkpoint_group(ckpt_path, "stb_"))
         log.info("resuming at step %d of %d", traj_state.step, steps)
     else:
         out.mkdir(parents=True, exist_ok=True)
@@ -388,8 +391,9 @@ def run_fcm_dynamics(scene: Scene, state: Particles, out: Path, resume: bool = F
             traj_state.positions, state.radii, model_description(scene),
             {**stats.results(), **vessel_results(vstats, model)},
             run_timing(setup_s, solve_s, traj_state.step, state.n * traj_state.step),
-            {**model.backend.report(), **model.solver_summary()},
-            warnings + overlap_warning(traj_state) + overlap_report() + rigidity_warnings(model.stats_counters),
+            {**model.backend.report(), **model.solver_summary(), **monitor.report()},
+            warnings + overlap_warning(traj_state) + overlap_report() + rigidity_warnings(model.stats_counters)
+            + monitor.warnings(),
             mob.velocity if mob else None, mob.angular_velocity if mob else None, mob.stresslet if mob else None,
             time=traj_state.time, lees_edwards_offset=model.domain.offset,
         )
@@ -405,6 +409,7 @@ def run_fcm_dynamics(scene: Scene, state: Particles, out: Path, resume: bool = F
             arrays.update({f"ves_{k}": v for k, v in vstats.arrays().items()})
         arrays["traj_bytes"] = np.array(traj.size() if traj is not None else 0)
         arrays["solve_s"] = np.array(solve_s)
+        arrays.update({f"stb_{k}": v for k, v in monitor.arrays().items()})
         arrays.update({f"cnt_{k}": np.array(v) for k, v in model.stats_counters.items()})
         arrays.update(checkpoint_identity(scene, traj_state.step))
         save_npz_atomic(ckpt_path, arrays)
@@ -415,12 +420,15 @@ def run_fcm_dynamics(scene: Scene, state: Particles, out: Path, resume: bool = F
         return f"t = {traj_state.time:.4g}, {strain}{model.stats_counters['solves']} Stokes solves"
 
     bar = progress(steps, traj_state.step, scene.name, detail) if steps > traj_state.step else None
+    background = model.background  # the imposed flow the stability monitor measures steps against
     frames = FieldFrames(model.backend, out, traj_state.step, model.domain) if scene.output["fields"] else None
     t0 = time.perf_counter()
     ev = None
     try:
         while traj_state.step <= steps:
             ev = model.evaluate(traj_state.positions, traj_state.stresslet_guess)
+            disturbance = ev.mobility.velocity - background.moments(traj_state.positions, model.radii).velocity
+            monitor.step(traj_state.step, disturbance, model.radii)
             if traj_state.step % every == 0 and traj_state.sampled != traj_state.step:
                 record_overlaps(traj_state, model)
                 add_sample(stats, traj_state.time, traj_state.positions, traj_state.displacement, model, ev)
@@ -429,6 +437,9 @@ def run_fcm_dynamics(scene: Scene, state: Particles, out: Path, resume: bool = F
                                vessel_loads(model, traj_state.positions, ev))
                 if frames is not None:
                     frames.add(model, traj_state.time, traj_state.positions, ev)
+                # last in the sample: its solves (near the limit only) leave the backend's field changed
+                monitor.sample(model.domain, traj_state.positions, model.radii, model.repulsion, model.viscosity,
+                               traj_state.time, stability_mobility(model, traj_state.positions))
                 traj_state.sampled = traj_state.step
                 if traj is not None and root:
                     traj.append(traj_state.time, model.domain, state.species, traj_state.positions, state.radii,
@@ -448,6 +459,17 @@ def run_fcm_dynamics(scene: Scene, state: Particles, out: Path, resume: bool = F
     solve_s = solve_s_before + time.perf_counter() - t0
     checkpoint(ev, solve_s)
     return results(ev, solve_s)
+
+
+def stability_mobility(model: FCMModel, positions: np.ndarray):
+    """Forces (N,3) -> velocities (N,3) of the backend at these positions: one monopole solve."""
+    return lambda force: model.backend.solve(positions, model.radii, force, None, want_strain=False).velocity
+
+
+def checkpoint_group(ckpt_path: Path, prefix: str) -> dict[str, np.ndarray]:
+    """The arrays of a checkpoint stored under ``prefix``, without it (empty for older checkpoints)."""
+    with np.load(ckpt_path) as data:
+        return {k[len(prefix):]: data[k] for k in data.files if k.startswith(prefix)}
 
 
 def _resume(ckpt_path: Path, state: Particles, model: FCMModel, traj: TrajectoryWriter | None,

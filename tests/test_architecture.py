@@ -36,7 +36,7 @@ LAYERS: list[list[str]] = [
     ["pairs"],
     ["repulsion", "lubrication"],
     ["coupled"],                                                       # rigidity + lubrication in one GMRES
-    ["interactions"],
+    ["interactions", "stability"],                                     # pair forces; the barrier's time-step limit
     ["stats.estimators", "stats.pairs", "stats.diffusion", "stats.viscosity", "stats.sums", "stats.vessel"],
     ["stats.accumulator"],
     ["stats"],

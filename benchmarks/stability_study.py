@@ -1,0 +1,192 @@
+"""Where the FCM time stepping stops being trustworthy: AB4 with the barrier, and pairs at contact.
+
+Part 1, the AB4 step against phi.  Random suspensions of N spheres (a = 1) in Lees-Edwards shear
+(gamma = 1), spectral FCM with monopoles and torques (sigma = 1.2 dx, 5 sigma truncation), the
+thesis's barrier (eq 2-30, F_ref = 17.6 mu gamma a^2 = table 2-6's 0.3 in scene units, R_ref =
+2.2a).  Each (phi, seed) first runs at a small step (dt = 0.005) to record the estimated limit
+(``stability.StabilityMonitor``: the barrier's stiffness with the backend's many-body mobility, by
+power iteration; the cheaper pair-mobility and isolated-sphere estimates are recorded beside it),
+then at multiples of it for 3 strain units.  A run counts as unstable when its deepest overlap
+exceeds the small-step run's by more than 0.05a, or it diverges; the measured limit lies
+between the largest stable and the smallest unstable multiple.
+
+Part 2, pairs driven to contact.  Two spheres pushed together by equal and opposite forces,
+without barrier and lubrication: FCM lets them pass through each other; the run reports the
+overlap in its warnings.  With the barrier they stop at a gap.
+
+Writes docs/data/stability.json and docs/img/stability_ab4.png.  Run (~5 minutes on 2 cores):
+
+    .venv/bin/python benchmarks/stability_study.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from fcmfem.dynamics import FCMModel, TrajectoryState, advance  # noqa: E402
+from fcmfem.particles import PeriodicBox, overlaps  # noqa: E402
+from fcmfem.placement import random_positions  # noqa: E402
+from fcmfem.repulsion import thesis_repulsion_force  # noqa: E402
+from fcmfem.spectral import SpectralBackend  # noqa: E402
+from fcmfem.stability import REFINE_ABOVE, STABILITY_INTERVAL, StabilityMonitor, UnstableRun  # noqa: E402
+
+MULTIPLES = (0.5, 0.8, 1.0, 1.25, 1.6, 2.0)
+OVERLAP_MARGIN = 0.05  # radii: deeper than the small-step run by this much is the instability
+
+
+def suspension(phi: float, n: int, seed: int):
+    """Box, spectral backend and positions of n spheres (a = 1) at phi."""
+    side = (n * 4.0 / 3.0 * math.pi / phi) ** (1.0 / 3.0)
+    box = PeriodicBox(size=[side] * 3, shear_rate=1.0)
+    grid = int(2 * round(side / (1.0 / math.sqrt(math.pi) / 1.2) / 2))
+    backend = SpectralBackend(box.size, 1.0, (grid,) * 3, truncation=5.0)
+    return box, backend, random_positions(box, np.ones(n), seed=seed, min_gap=0.05)
+
+
+def run(phi: float, n: int, seed: int, dt: float, strain: float, reference: bool = False) -> dict:
+    """Integrate with AB4; deepest overlap (radii), the monitor's limit and whether it diverged."""
+    box, backend, x = suspension(phi, n, seed)
+    radii = np.ones(n)
+    force = thesis_repulsion_force(1.0, 1.0, 1.0, 1.0)
+    model = FCMModel(backend=backend, domain=box, radii=radii, viscosity=1.0, dipole="torque",
+                     repulsion={"force": force, "range": 2.2})
+    monitor = StabilityMonitor(dt, 4, "monopole")  # what a run uses: refined near the limit
+    pair = StabilityMonitor(dt, 4, "monopole")
+    isolated = StabilityMonitor(dt, 4, None)
+
+    def mobility(f):
+        return backend.solve(st.positions, radii, f, None, want_strain=False).velocity
+    st = TrajectoryState(0, 0.0, x.copy(), np.zeros_like(x), np.zeros((0, n, 3)), box.offset)
+    background = model.background
+    deepest, diverged = 0.0, False
+    every = max(1, int(round(0.05 / dt)))
+    try:
+        for k in range(int(round(strain / dt))):
+            ev = model.evaluate(st.positions, st.stresslet_guess)
+            monitor.step(k, ev.mobility.velocity - background.moments(st.positions).velocity, radii)
+            if k % every == 0:
+                monitor.sample(box, st.positions, radii, model.repulsion, 1.0, st.time, mobility,
+                               0.0 if reference else REFINE_ABOVE)
+                pair.sample(box, st.positions, radii, model.repulsion, 1.0, st.time)
+                isolated.sample(box, st.positions, radii, model.repulsion, 1.0, st.time)
+                found = overlaps(box, st.positions, radii)
+                deepest = max([deepest] + [-g for _, _, g in found])
+            advance(model, st, dt, 4, ev)
+    except UnstableRun:
+        diverged = True
+    return {"phi": phi, "seed": seed, "dt": dt, "deepest_overlap": deepest, "diverged": diverged,
+            "limit": monitor.limit, "limit_pair": pair.limit, "limit_isolated": isolated.limit,
+            "max_step_radii": monitor.max_step_radii, "warned": bool(monitor.warnings())}
+
+
+def ab4_study(phis, n: int, seeds, strain: float) -> list[dict]:
+    rows = []
+    for phi in phis:
+        for seed in seeds:
+            ref = run(phi, n, seed, 0.005, strain, reference=True)
+            est = ref["limit"]
+            cases = []
+            for m in MULTIPLES:
+                r = run(phi, n, seed, m * est, strain)
+                r["multiple"] = m
+                r["unstable"] = r["diverged"] or r["deepest_overlap"] > ref["deepest_overlap"] + OVERLAP_MARGIN
+                cases.append(r)
+                print(f"phi {phi:.2f} seed {seed} dt {r['dt']:.4f} ({m:.2f} x est {est:.4f}): overlap "
+                      f"{r['deepest_overlap']:.3f} (ref {ref['deepest_overlap']:.3f}) "
+                      f"{'UNSTABLE' if r['unstable'] else 'stable'}", flush=True)
+            stable = [c["multiple"] for c in cases if not c["unstable"]]
+            unstable = [c["multiple"] for c in cases if c["unstable"]]
+            rows.append({"phi": phi, "seed": seed, "estimate": est, "estimate_pair": ref["limit_pair"],
+                         "estimate_isolated": ref["limit_isolated"],
+                         "reference_overlap": ref["deepest_overlap"],
+                         "largest_stable": max(stable) if stable else None,
+                         "smallest_unstable": min(unstable) if unstable else None, "runs": cases})
+    return rows
+
+
+def contact_study() -> dict:
+    """Two spheres pushed together, without and with the barrier: deepest overlap and warnings."""
+    out = {}
+    side = 12.0
+    box = PeriodicBox(size=[side] * 3)
+    backend = SpectralBackend(box.size, 1.0, (32,) * 3, truncation=5.0)
+    x0 = np.array([[side / 2 - 1.5, side / 2, side / 2], [side / 2 + 1.5, side / 2, side / 2]])
+    f = 6 * math.pi * np.array([[1.0, 0, 0], [-1.0, 0, 0]])
+    for name, rep in (("none", None), ("barrier", {"force": 6 * math.pi * 3.0, "range": 2.2})):
+        model = FCMModel(backend=backend, domain=box, radii=np.ones(2), viscosity=1.0, force=f, dipole="torque",
+                         repulsion=rep)
+        st = TrajectoryState(0, 0.0, x0.copy(), np.zeros_like(x0), np.zeros((0, 2, 3)), 0.0)
+        gaps = []
+        for _ in range(200):
+            ev = model.evaluate(st.positions)
+            advance(model, st, 0.01, 4, ev)
+            gaps.append(float(np.linalg.norm(box.displacement(st.positions[0], st.positions[1])) - 2.0))
+        out[name] = {"min_gap": min(gaps), "gaps": gaps[::10]}
+    return out
+
+
+def figure(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for r in rows:
+        for c in r["runs"]:
+            ax.plot(r["phi"], c["dt"], "x" if c["unstable"] else "o", color="C3" if c["unstable"] else "C0", ms=5)
+    phis = sorted({r["phi"] for r in rows})
+    est = [np.mean([r["estimate"] for r in rows if r["phi"] == p]) for p in phis]
+    ax.plot(phis, est, "k-", label="estimate with the FCM many-body mobility (what runs warn at)")
+    pair = [np.mean([r["estimate_pair"] for r in rows if r["phi"] == p]) for p in phis]
+    ax.plot(phis, pair, "k--", label="estimate with the FCM pair mobility (table 2-5)")
+    iso = [np.mean([r["estimate_isolated"] for r in rows if r["phi"] == p]) for p in phis]
+    ax.plot(phis, iso, "k:", label="with isolated-sphere mobilities (a lower bound)")
+    ax.plot([], [], "o", color="C0", label="stable")
+    ax.plot([], [], "x", color="C3", label="unstable (overlaps deepen or diverges)")
+    ax.set_xlabel("volume fraction phi")
+    ax.set_ylabel("AB4 time step dt (1/gamma)")
+    ax.set_yscale("log")
+    ax.legend(fontsize=7)
+    ax.set_title("AB4 with the thesis barrier: stability limit against phi", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.ERROR)
+    t0 = time.perf_counter()
+    phis, seeds, n, strain = ((0.2, 0.3), (1,), 40, 2.0) if args.quick else ((0.1, 0.2, 0.3, 0.4), (1, 2), 60, 3.0)
+    rows = ab4_study(phis, n, seeds, strain)
+    contact = contact_study()
+    print(f"contact: min gap without barrier {contact['none']['min_gap']:.3f}, with {contact['barrier']['min_gap']:.3f}")
+    data = {"command": "benchmarks/stability_study.py" + (" --quick" if args.quick else ""),
+            "machine": f"{platform.node()} ({platform.machine()}, 2 cores)", "date": time.strftime("%Y-%m-%d"),
+            "seconds": time.perf_counter() - t0, "interval_ab4": STABILITY_INTERVAL[4], "n": n, "strain": strain,
+            "ab4": rows, "contact": contact}
+    (ROOT / "docs" / "data" / "stability.json").write_text(json.dumps(data, indent=1))
+    figure(rows, ROOT / "docs" / "img" / "stability_ab4.png")
+    for r in rows:
+        print(f"phi {r['phi']}: estimate {r['estimate']:.4f} (pair {r['estimate_pair']:.4f}, isolated "
+              f"{r['estimate_isolated']:.4f}), measured limit between {r['largest_stable']} and "
+              f"{r['smallest_unstable']} x estimate")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
