@@ -15,6 +15,12 @@ never loads DOLFINx.
 from __future__ import annotations
 
 import importlib
+import os
+
+# numba's OpenMP threads spin-wait after each parallel region and take the cores from scipy's FFT
+# threads: a 128^3 spectral solve of 4000 spheres on 2 cores took 0.49-0.53 s with spinning
+# threads against 0.43 s without (same session).  libgomp reads this when it loads, after this.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 __version__ = "0.1.0"
 
