@@ -80,10 +80,14 @@ class NoFlow:
         raise RuntimeError("no Stokes solve is needed for this scene")
 
 
-def run_fcm_static(scene: Scene, state: Particles, out: Path | None = None) -> dict:
-    """One mobility solve of the given configuration (``time.steps = 0``)."""
+def run_fcm_static(scene: Scene, state: Particles, out: Path | None = None, backend=None) -> dict:
+    """One mobility solve of the given configuration (``time.steps = 0``); ``backend``: one built
+    for this scene already (``auto``'s pilot), or None."""
     t0 = time.perf_counter()
-    backend = make_backend(scene) if needs_solve(scene, state) else None
+    if not needs_solve(scene, state):
+        backend = None
+    elif backend is None:
+        backend = make_backend(scene)
     setup_s = time.perf_counter() - t0
     warnings: list[str] = []
     t1 = time.perf_counter()
@@ -310,10 +314,10 @@ def overlap_warning(ts: TrajectoryState) -> list[str]:
 # ----------------------------------------------------------------------------------------
 # Static mode: independent random configurations
 # ----------------------------------------------------------------------------------------
-def run_fcm_static_samples(scene: Scene, state: Particles) -> dict:
+def run_fcm_static_samples(scene: Scene, state: Particles, backend=None) -> dict:
     """Static mode: one mobility solve per independent random configuration (``time.samples``)."""
     t0 = time.perf_counter()
-    model = build_model(scene, state)
+    model = build_model(scene, state, backend)
     setup_s = time.perf_counter() - t0
     stats = new_statistics(scene, state, model.domain)
     vstats = new_vessel_statistics(scene, state, model.domain)
@@ -351,19 +355,19 @@ def run_fcm_static_samples(scene: Scene, state: Particles) -> dict:
 # ----------------------------------------------------------------------------------------
 # Dynamic mode: trajectories with checkpoints
 # ----------------------------------------------------------------------------------------
-def run_fcm_dynamics(scene: Scene, state: Particles, out: Path, resume: bool = False) -> dict:
+def run_fcm_dynamics(scene: Scene, state: Particles, out: Path, resume: bool = False, backend=None) -> dict:
     """Integrate a FCM scene for ``time.steps`` steps (or sample it statically); write outputs.
 
     Returns the results dict (docs/contract.md keys); ``out/results.json`` is rewritten at
     every checkpoint, so it is current while the run goes on.
     """
     if scene.time["mode"] == "static":
-        return run_fcm_static_samples(scene, state)
+        return run_fcm_static_samples(scene, state, backend)
     out = Path(out)
     root = mpi_rank() == 0
     reset_overlaps()
     t_setup = time.perf_counter()
-    model = build_model(scene, state)
+    model = build_model(scene, state, backend)
     setup_s = time.perf_counter() - t_setup
     dt, steps, every = scene.dt, scene.time["steps"], scene.output["every"]
     order = SCHEME_ORDER[scene.time["scheme"]]

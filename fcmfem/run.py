@@ -11,6 +11,7 @@ import logging
 import time
 from pathlib import Path
 
+from .auto import choose as choose_model
 from .dps_run import run_dps_scene
 from .fcm_run import run_fcm_dynamics, run_fcm_static
 from .output import mpi_rank, write_json_atomic
@@ -27,12 +28,17 @@ def run_scene(scene: Scene, out: Path, resume: bool = False, state=None) -> dict
     out = Path(out)
     t0 = time.perf_counter()
     state = scene.particle_state() if state is None else state
+    auto_record, backend = None, None
+    if scene.kind != "dps" and scene.model.get("auto"):
+        scene, auto_record, backend = choose_model(scene, state)
     if scene.kind == "dps":
         results = run_dps_scene(scene, state, out, resume=resume)
     elif scene.time["steps"] == 0 and scene.time["mode"] == "dynamic":
-        results = run_fcm_static(scene, state, out)
+        results = run_fcm_static(scene, state, out, backend=backend)
     else:
-        results = run_fcm_dynamics(scene, state, out, resume=resume)
+        results = run_fcm_dynamics(scene, state, out, resume=resume, backend=backend)
+    if auto_record is not None:
+        results.setdefault("model", {})["auto"] = auto_record
     results.setdefault("timing", {})["wall_s"] = time.perf_counter() - t0
     if mpi_rank() == 0:
         write_json_atomic(out / "results.json", results)

@@ -26,8 +26,9 @@ import numpy as np
 
 from . import defaults
 from .placement import PHI_MAX_RANDOM
-from .scene_checks import (MAX_SCENE_BYTES, MAX_TEMPERATURE, VISCOSITY_RANGE, SceneError, check_box_mesh, check_name, check_petsc_values,
-                           check_resolution, memory_problems, named_radii, particle_memory_problems, random_count)
+from .scene_checks import (MAX_SCENE_BYTES, MAX_TEMPERATURE, VISCOSITY_RANGE, SceneError, check_auto, check_box_mesh, check_name,
+                           check_petsc_values, check_resolution, memory_problems, named_radii, particle_memory_problems,
+                           random_count)
 from .scene_domains import check_bounded, check_domain, estimated_dofs, make_vessel
 
 
@@ -81,6 +82,8 @@ SCHEMA: dict[str, dict[str, tuple[str, Any]]] = {
         "stokes_number": ("float+", None),
         "relaxation_time": ("float+", None),
         "restitution": ("float0+", 1.0),
+        "auto": ("bool", False),  # fcm: the cheapest model and resolution within model.accuracy (fcmfem.auto)
+        "accuracy": ("float+", 1e-2),  # relative error of the particle velocities auto may accept
     },
     # force None: the thesis's barrier (table 2-6) in the scene's units, see _default_repulsion
     "model.repulsion": {"force": ("float+", None), "range": ("float+", 2.2)},
@@ -402,6 +405,7 @@ def parse_scene(table: dict, source: Path | None = None) -> Scene:
         radius = np.zeros(0)
 
     _check_model(mod, dom, torque, problems)
+    check_auto(mod, table.get("model") if isinstance(table.get("model"), dict) else {}, problems)
     if mod.get("kind") == "dps" and (force is not None or torque is not None):
         problems.append("particles.force and particles.torque apply to model.kind = \"fcm\"; the DPS has drag "
                         "and collisions only")

@@ -52,6 +52,21 @@ FEM_REFUSE_H_SIGMA = 8.0
 MAX_NAME_LENGTH = 100
 
 
+#: The loosest accuracy ``model.auto`` accepts: beyond it the velocities are not an FCM result.
+MAX_AUTO_ACCURACY = 0.5
+
+
+def check_auto(mod: dict, given: dict, problems: list[str]) -> None:
+    """model.auto and model.accuracy: FCM only, accuracy in (0, 0.5], accuracy only with auto."""
+    if mod.get("auto") and mod.get("kind") == "dps":
+        problems.append("model.auto chooses among FCM models and resolutions; the DPS has none to choose: remove it")
+    if "accuracy" in given and not mod.get("auto"):
+        problems.append("model.accuracy is the target of model.auto = true; set model.auto = true or remove it")
+    acc = mod.get("accuracy")
+    if isinstance(acc, (int, float)) and not 0.0 < acc <= MAX_AUTO_ACCURACY:
+        problems.append(f"model.accuracy = {acc}: a relative velocity error in (0, {MAX_AUTO_ACCURACY}]")
+
+
 def check_name(name, problems: list[str]) -> None:
     if not isinstance(name, str):
         return  # its type error is reported already

@@ -45,6 +45,7 @@ LAYERS: list[list[str]] = [
     ["scene"],
     ["backends", "results"],
     ["fcm_run", "dps_run"],                                            # the scene runners
+    ["auto"],                                                          # model.auto: the pilot that picks the model
     ["run"],
     ["viz"],                                                           # pictures
     ["demos", "demos.couette", "demos.dps_shear", "demos.periodic_shear", "demos.pipe_sedimentation",
