@@ -181,8 +181,10 @@ class EnvelopeQuadrature:
         self.jacobian = np.swapaxes(self.vertices[:, 1:, :] - self.vertices[:, :1, :], 1, 2)  # (C,3,3)
         self.volume = np.abs(np.linalg.det(self.jacobian)) if len(self.vertices) else np.zeros(0)
         self.midpoint = self.vertices.mean(axis=1)
-        self.circumradius = (np.linalg.norm(self.vertices - self.midpoint[:, None, :], axis=2).max()
-                             if len(self.vertices) else 0.0)
+        # each cell's radius about its midpoint, and the largest (the k-d tree's search margin)
+        self.cell_radius = np.linalg.norm(self.vertices - self.midpoint[:, None, :], axis=2).max(axis=1) \
+            if len(self.vertices) else np.zeros(0)
+        self.circumradius = float(self.cell_radius.max()) if len(self.vertices) else 0.0
         edges = [self.vertices[:, i] - self.vertices[:, j] for i, j in itertools.combinations(range(4), 2)]
         self.max_edge = np.max(np.linalg.norm(np.stack(edges, axis=1), axis=2), axis=1) if len(self.vertices) \
             else np.zeros(0)
@@ -218,11 +220,21 @@ class EnvelopeQuadrature:
         return cKDTree(self._wrap(self.midpoint) + shift, boxsize=box)
 
     def candidate_cells(self, centre: np.ndarray, radius: float) -> np.ndarray:
-        """Owned cells some point of which may lie within ``radius`` of ``centre`` (any image)."""
+        """Owned cells some point of which may lie within ``radius`` of ``centre`` (any image).
+
+        The tree search reaches ``radius`` plus the largest cell radius; each candidate is then
+        kept only if its midpoint lies within ``radius`` plus its own radius, so that on a graded
+        mesh the large bulk cells near a small-celled sphere do not count as touched (they set
+        the resolution warning's h and the quadrature degree).
+        """
         if self._tree is None:
             return np.zeros(0, dtype=np.int64)
         q = self._wrap(centre) + self._tree_shift
-        return np.asarray(self._tree.query_ball_point(q, radius + self.circumradius), dtype=np.int64)
+        cells = np.asarray(self._tree.query_ball_point(q, radius + self.circumradius), dtype=np.int64)
+        d = self._wrap(self.midpoint[cells]) + self._tree_shift - q
+        per = self.lengths > 0
+        d[:, per] -= self.lengths[per] * np.round(d[:, per] / self.lengths[per])
+        return cells[np.einsum("ij,ij->i", d, d) <= (radius + self.cell_radius[cells]) ** 2]
 
     def touched_cells(self, positions: np.ndarray, env: forcing.Envelopes) -> list[np.ndarray]:
         """Candidate cells of every particle's envelope: a list of N index arrays."""
