@@ -139,6 +139,53 @@ def lammps_rows(d: dict) -> list[dict]:
     return out
 
 
+def rigidity_rows(d: dict) -> list[dict]:
+    out = []
+    for r in d["suspensions"] + d["dense"]:
+        if r["scheme"] != "coupled" or r["preconditioner"] != "pairs":
+            continue
+        phi = r["volume_fraction"]
+        it = r["rigidity_iterations_per_evaluation"]
+        target = phi > 0.3
+        out.append(row(f"rigidity iteration with lubrication and barrier, phi = {phi:.2f}, {r['steps']} steps: "
+                       "iterations per evaluation", "the issue's target at phi = 0.35 (the nested scheme took "
+                       "96-99)", it, None, "<= 20" if target else "reported", (it <= 20) if target else None,
+                       "benchmarks/rigidity_study.py, unconverged evaluations: %d" % r["unconverged"]))
+    return out
+
+
+def accuracy_rows(d: dict) -> list[dict]:
+    out = []
+    ref = d["scenes"]["sphere"]["reference"]
+    out.append(row("spectral reference, periodic sphere: V against Hasimoto", "Hasimoto 1959 (10 digits)",
+                   ref["reference_vs_hasimoto"]["V"], 0.0, "< 1e-7", ref["reference_vs_hasimoto"]["V"] < 1e-7,
+                   "grid and 8-sigma truncation"))
+    wall = d["scenes"]["wall"]["reference"].get("analytic", {})
+    for kind, exact in (("parallel", "parallel_faxen"), ("normal", "normal_brenner")):
+        fe, ex = wall.get(f"{kind}_fe"), wall.get(exact)
+        if fe is not None and ex is not None:
+            out.append(row(f"finest FE (P3), sphere at h = {wall['h_over_a']:g}a from a wall, {kind} mobility",
+                           "Faxen series" if kind == "parallel" else "Brenner 1961 exact series", fe, ex, "2% rel",
+                           abs(fe / ex - 1) <= 0.02, "FCM's envelope vs a rigid sphere ~1%, images 0.5%"))
+    return out
+
+
+def spectral_cost_rows(d: dict) -> list[dict]:
+    out = []
+    for r in d["user_runs"]:
+        out.append(row(f"spectral solve / bare FFTs in a user's fcmfem run, {r['particles']} spheres, "
+                       f"{d['grid']}^3, {r['workers']} worker(s)", "3 rfftn + 3 irfftn of the grid, same run",
+                       r["user_ratio"], 1.5, "<= 1.5 (the issue's target)", r["user_ratio"] <= 1.5,
+                       "timed on a loaded machine: rerun quiet"))
+    return out
+
+
+def auto_rows(d: dict) -> list[dict]:
+    return [row(f"model.auto on the {r['demo']} demo: velocity error against the full model", "the full model at "
+                "the reference resolution, separate run", r["error"], 0.0, f"<= {r['accuracy']:g}", r["passed"],
+                f"chose {r['chosen']}; run {r['full_s']:.1f} s -> {r['auto_s']:.1f} s with the pilot") for r in d["rows"]]
+
+
 @dataclass
 class Study:
     """A benchmark command whose data file the report reads (``minutes``: its run time here)."""
@@ -160,6 +207,13 @@ STUDIES = [
     Study("stability", ["benchmarks/stability_study.py"], "stability.json", stability_rows, ["stability_ab4.png"],
           "validation.md", 10),
     Study("dps-lammps", ["benchmarks/dps_lammps.py"], "dps_lammps.json", lammps_rows, ["dps_lammps.png"], "dps.md", 15),
+    Study("accuracy-cost", ["benchmarks/accuracy_cost.py"], "accuracy_cost.json", accuracy_rows,
+          ["accuracy_cost_sphere.png", "accuracy_cost_suspension.png", "accuracy_cost_wall.png"], "accuracy.md", 9),
+    Study("spectral-cost", ["benchmarks/bench_spectral.py"], "spectral_cost.json", spectral_cost_rows,
+          ["spectral_cost.png"], "spectral.md", 5),
+    Study("rigidity", ["benchmarks/rigidity_study.py"], "rigidity.json", rigidity_rows, ["rigidity_iterations.png"],
+          "suspensions.md", 30),
+    Study("auto", ["benchmarks/auto_study.py"], "auto.json", auto_rows, [], "validation.md", 10),
     Study("couette", ["benchmarks/couette_study.py"], "couette_study.json", couette_rows,
           ["couette_profiles.png", "couette_flow_midplane.png"], "couette.md", 30),
 ]
