@@ -305,6 +305,7 @@ def _gmres_cycle(system: _System, b: np.ndarray, maxiter: int):
     h = np.zeros((maxiter + 1, maxiter))
     directions, moments = [], []
     y = np.zeros(0)
+    rk = b  # the residual (in units of the tolerances) before the first step
     k = 0
     for k in range(1, maxiter + 1):
         zc, zx = system.precondition(basis[k - 1])
