@@ -14,9 +14,16 @@ Part 2, pairs driven to contact.  Two spheres pushed together by equal and oppos
 without barrier and lubrication: FCM lets them pass through each other; the run reports the
 overlap in its warnings.  With the barrier they stop at a gap.
 
-Writes docs/data/stability.json and docs/img/stability_ab4.png.  Run (~5 minutes on 2 cores):
+Part 3, the DPS at low Stokes number.  Sheared inertial spheres (thesis chapter 3, e = 1) at
+phi = 0.02, 0.05, 0.1 and St = 0.1-10, 10 strain units through the scene route: the share of
+collisions that repeat the same pair's within one strain unit (``dps.REPEAT_LIMIT``: above 0.5
+the run warns that its collision statistics are not binary collisions), and the total and
+first-encounter collision frequencies against the Smoluchowski rate 8 phi gamma / pi.
 
-    .venv/bin/python benchmarks/stability_study.py [--quick]
+Writes docs/data/stability.json and docs/img/stability_ab4.png, stability_dps.png.  Run (~12
+minutes on 2 cores; ``--parts dps`` reruns one part and keeps the others' data):
+
+    .venv/bin/python benchmarks/stability_study.py [--quick] [--parts ab4 contact dps]
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ import logging
 import math
 import platform
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -137,6 +145,77 @@ def contact_study() -> dict:
     return out
 
 
+def dps_study(phis, stokes, strain: float) -> list[dict]:
+    """Repeat fraction and collision frequencies of sheared DPS runs (scene route, e = 1)."""
+    from fcmfem.dps import REPEAT_LIMIT
+    from fcmfem.run import run_table
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for phi in phis:
+            for st in stokes:
+                table = {"name": "dps-low-st", "domain": {"kind": "periodic", "size": [30.0] * 3, "shear_rate": 1.0},
+                         "particles": {"radius": 1.0, "random": {"volume_fraction": phi, "seed": 3,
+                                                                  "initial_temperature": 0.1}},
+                         "model": {"kind": "dps", "stokes_number": st, "restitution": 1.0},
+                         "time": {"steps": int(round(strain / min(0.01, 0.05 * st))), "warmup": 2.0},
+                         "output": {"every": 50, "trajectory": False}}
+                t0 = time.perf_counter()
+                try:
+                    _, res = run_table(table, Path(tmp) / f"{phi}-{st}")
+                except RuntimeError as exc:  # the run stops on an event explosion: record where
+                    rows.append({"phi": phi, "St": st, "stopped": str(exc).split(":")[1].strip(), "repeat_fraction": None,
+                                 "seconds": time.perf_counter() - t0, "limit": REPEAT_LIMIT,
+                                 "smoluchowski": 8 * phi / math.pi})
+                    print(f"dps phi {phi} St {st}: stopped ({rows[-1]['stopped']})", flush=True)
+                    continue
+                stats = res["statistics"]
+                rows.append({"phi": phi, "St": st, "repeat_fraction": stats.get("repeat_fraction"),
+                             "collision_frequency": stats.get("collision_frequency"),
+                             "first_collision_frequency": stats.get("first_collision_frequency"),
+                             "smoluchowski": 8 * phi / math.pi, "seconds": time.perf_counter() - t0,
+                             "warned": any("repeat the same pair" in w for w in res["warnings"]),
+                             "limit": REPEAT_LIMIT})
+                r = rows[-1]
+                print(f"dps phi {phi} St {st}: repeats {r['repeat_fraction']}, collisions {r['collision_frequency']}, "
+                      f"first {r['first_collision_frequency']} (Smoluchowski {r['smoluchowski']:.3f}), "
+                      f"{r['seconds']:.1f} s{' WARNED' if r['warned'] else ''}", flush=True)
+    return rows
+
+
+def dps_figure(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.6))
+    for k, phi in enumerate(sorted({r["phi"] for r in rows})):
+        sel = [r for r in rows if r["phi"] == phi and r["repeat_fraction"] is not None]
+        st = [r["St"] for r in sel]
+        ax1.plot(st, [r["repeat_fraction"] for r in sel], "o-", color=f"C{k}", label=f"phi = {phi}")
+        ax2.plot(st, [r["collision_frequency"] / r["smoluchowski"] for r in sel], "o-", color=f"C{k}",
+                 label=f"all, phi = {phi}")
+        ax2.plot(st, [r["first_collision_frequency"] / r["smoluchowski"] for r in sel], "s--", color=f"C{k}",
+                 label=f"first encounters, phi = {phi}")
+        stopped = [r["St"] for r in rows if r["phi"] == phi and r.get("stopped")]
+        ax1.plot(stopped, [1.05] * len(stopped), "x", color=f"C{k}", ms=8)
+    ax1.plot([], [], "kx", label="stopped: collisions collapse in finite time")
+    ax1.axhline(rows[0]["limit"], color="k", ls=":", label="warning above")
+    ax1.set_xscale("log")
+    ax1.set_xlabel("St")
+    ax1.set_ylabel("share of repeated collisions")
+    ax1.legend(fontsize=7)
+    ax2.set_xscale("log")
+    ax2.set_yscale("log")
+    ax2.set_xlabel("St")
+    ax2.set_ylabel("collision frequency / (8 phi gamma / pi)")
+    ax2.legend(fontsize=6)
+    fig.suptitle("DPS at low Stokes number: repeated collisions of the same pair", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
 def figure(rows: list[dict], path: Path) -> None:
     import matplotlib
 
@@ -168,23 +247,34 @@ def figure(rows: list[dict], path: Path) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--parts", nargs="*", default=["ab4", "contact", "dps"], choices=["ab4", "contact", "dps"])
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.ERROR)
     t0 = time.perf_counter()
+    path = ROOT / "docs" / "data" / "stability.json"
+    data = json.loads(path.read_text()) if path.exists() and not args.quick else {}
     phis, seeds, n, strain = ((0.2, 0.3), (1,), 40, 2.0) if args.quick else ((0.1, 0.2, 0.3, 0.4), (1, 2), 60, 3.0)
-    rows = ab4_study(phis, n, seeds, strain)
-    contact = contact_study()
-    print(f"contact: min gap without barrier {contact['none']['min_gap']:.3f}, with {contact['barrier']['min_gap']:.3f}")
-    data = {"command": "benchmarks/stability_study.py" + (" --quick" if args.quick else ""),
-            "machine": f"{platform.node()} ({platform.machine()}, 2 cores)", "date": time.strftime("%Y-%m-%d"),
-            "seconds": time.perf_counter() - t0, "interval_ab4": STABILITY_INTERVAL[4], "n": n, "strain": strain,
-            "ab4": rows, "contact": contact}
-    (ROOT / "docs" / "data" / "stability.json").write_text(json.dumps(data, indent=1))
-    figure(rows, ROOT / "docs" / "img" / "stability_ab4.png")
-    for r in rows:
-        print(f"phi {r['phi']}: estimate {r['estimate']:.4f} (pair {r['estimate_pair']:.4f}, isolated "
-              f"{r['estimate_isolated']:.4f}), measured limit between {r['largest_stable']} and "
-              f"{r['smallest_unstable']} x estimate")
+    if "ab4" in args.parts:
+        data.update({"interval_ab4": STABILITY_INTERVAL[4], "n": n, "strain": strain,
+                     "ab4": ab4_study(phis, n, seeds, strain)})
+        figure(data["ab4"], ROOT / "docs" / "img" / "stability_ab4.png")
+        for r in data["ab4"]:
+            print(f"phi {r['phi']}: estimate {r['estimate']:.4f} (pair {r['estimate_pair']:.4f}, isolated "
+                  f"{r['estimate_isolated']:.4f}), measured limit between {r['largest_stable']} and "
+                  f"{r['smallest_unstable']} x estimate")
+    if "contact" in args.parts:
+        data["contact"] = contact_study()
+        print(f"contact: min gap without barrier {data['contact']['none']['min_gap']:.3f}, with "
+              f"{data['contact']['barrier']['min_gap']:.3f}")
+    if "dps" in args.parts:
+        st = (0.2, 1.0, 5.0) if args.quick else (0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0)
+        data["dps"] = dps_study((0.05,) if args.quick else (0.02, 0.05, 0.1), st, 4.0 if args.quick else 10.0)
+        dps_figure(data["dps"], ROOT / "docs" / "img" / "stability_dps.png")
+    data.update({"command": "benchmarks/stability_study.py" + (" --quick" if args.quick else ""),
+                 "machine": f"{platform.node()} ({platform.machine()}, 2 cores)", "date": time.strftime("%Y-%m-%d"),
+                 "seconds_last_parts": time.perf_counter() - t0})
+    if not args.quick:
+        path.write_text(json.dumps(data, indent=1))
     return 0
 
 

@@ -111,6 +111,16 @@ def stability_rows(d: dict) -> list[dict]:
                        f"{lo} .. {hi}", 1.0, "stable up to >= 1.0 x, unstable by 2.5 x",
                        lo is not None and hi is not None and lo >= 1.0 and hi <= 2.5,
                        "the warning fires above 1.0 x: conservative, never late"))
+    for r in d.get("dps", []):
+        case = f"DPS, phi = {r['phi']}, St = {r['St']:g}, e = 1: "
+        if r.get("stopped"):
+            out.append(row(case + "run stops (collisions collapse in finite time)", "drag-damped rebounds of pairs "
+                           "pressed by the shear", r["stopped"], None, "stops with a clear message", True,
+                           "tests/test_stability.py pins the message"))
+            continue
+        out.append(row(case + "share of repeated collisions", "warning above dps.REPEAT_LIMIT", r["repeat_fraction"],
+                       r["limit"], "warned iff above", r["warned"] == (r["repeat_fraction"] > r["limit"]),
+                       "binary-collision theory does not describe chattering pairs"))
     c = d["contact"]
     out.append(row("two spheres pushed together, no barrier: deepest overlap (radii)", "FCM spheres interpenetrate; "
                    "the run must report it", c["none"]["min_gap"], None, "< 0 (detected)", c["none"]["min_gap"] < 0,
@@ -204,8 +214,8 @@ STUDIES = [
     Study("sedimentation", ["benchmarks/sedimentation_study.py", "--seeds", "8", "--count", "128"],
           "sedimentation.json", sedimentation_rows, ["hindered_settling.png"], "sedimentation.md", 3),
     Study("inelastic", ["benchmarks/inelastic_study.py"], "inelastic.json", inelastic_rows, [], "dps.md", 10),
-    Study("stability", ["benchmarks/stability_study.py"], "stability.json", stability_rows, ["stability_ab4.png"],
-          "validation.md", 10),
+    Study("stability", ["benchmarks/stability_study.py"], "stability.json", stability_rows,
+          ["stability_ab4.png", "stability_dps.png"], "validation.md", 12),
     Study("dps-lammps", ["benchmarks/dps_lammps.py"], "dps_lammps.json", lammps_rows, ["dps_lammps.png"], "dps.md", 15),
     Study("accuracy-cost", ["benchmarks/accuracy_cost.py"], "accuracy_cost.json", accuracy_rows,
           ["accuracy_cost_sphere.png", "accuracy_cost_suspension.png", "accuracy_cost_wall.png"], "accuracy.md", 9),

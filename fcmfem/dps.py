@@ -401,6 +401,22 @@ def _start_statistics(state: DPSState) -> None:
     state.stats_wall_impulse[:] = 0.0
 
 
+#: Share of repeated collisions above which a run's collision statistics are not binary
+#: collisions (benchmarks/stability_study.py, part 3: it passes 0.5 near St = 1 at phi = 0.05).
+REPEAT_LIMIT = 0.5
+
+
+def repeat_warning(stats: dict) -> list[str]:
+    """One warning when most collisions repeat a pair's previous one within the repeat window."""
+    rep = stats.get("repeat_fraction")
+    if rep is None or rep <= REPEAT_LIMIT:
+        return []
+    return [f"{rep:.0%} of the collisions repeat the same pair's within {stats['repeat_window']:.3g} time units: "
+            "pairs pressed together by the shear against the drag chatter (low St), which binary-collision theory "
+            "does not describe; compare first_collision_frequency (encounters), not collision_frequency, with it, "
+            "and expect the event count, and the cost, to grow as St falls"]
+
+
 def statistics(state: DPSState, domain: Domain, radii: np.ndarray, config: DPSConfig) -> dict:
     """The docs/contract.md statistics of a run from its accumulators.
 
@@ -545,8 +561,11 @@ def simulate(
                 lists.path, state.displacement, virial, wall_imp, log_t, log_i, log_j,
                 True, max_events)
             if status != 0:
-                raise RuntimeError(f"dps: more than {max_events} collisions in step {state.step} "
-                                   "(inelastic collapse or dense clustering); lower dt or raise restitution")
+                raise RuntimeError(
+                    f"dps: more than {max_events} collisions in step {state.step}: a pair collides again and again "
+                    "in finite time (inelastic collapse: with e < 1, or at low St even with e = 1, where the drag "
+                    "damps each rebound of a pair the shear presses together; benchmarks/stability_study.py part 3 "
+                    "finds it at St <= 0.2 for phi = 0.02-0.1); the hard-sphere DPS cannot continue: raise St or e")
             offset_end = reduce_offset(state.offset + gam * ly * state.dt, lx) if not walls else 0.0
             if lists.step_is_safe(state.positions, offset_end, state.time + state.dt, state.dt, backup[3]):
                 break
@@ -588,6 +607,7 @@ def simulate(
         T = stats["granular_temperature"]
         if T > 0 and stats["collision_time"] > 0.1 * ly / math.sqrt(T):
             warnings.append("eq 3-44: collision time not << Ly/sqrt(T); Lees-Edwards crossings may add agitation")
+    warnings += repeat_warning(stats)
     timing = {"wall_s": wall, "steps": done, "particle_steps_per_s": done * radii.size / wall if wall > 0 else None,
               "rebuilds": lists.builds, "relisted": lists.relisted, "redone_steps": redone,
               "dt": state.dt}

@@ -160,3 +160,52 @@ trajectory = false
     assert main(["run", str(path), "--out", str(tmp_path / "c"), "-q"]) == 0
     res = json.loads((tmp_path / "c" / "results.json").read_text())
     assert any("overlapping spheres" in w for w in res["warnings"]), res["warnings"]
+
+
+DPS_SCENE = """
+name = "dps-low-st"
+[domain]
+kind = "periodic"
+size = [30.0, 30.0, 30.0]
+shear_rate = 1.0
+[particles]
+radius = 1.0
+[particles.random]
+volume_fraction = {phi}
+seed = 3
+initial_temperature = 0.1
+[model]
+kind = "dps"
+stokes_number = {st}
+restitution = 1.0
+[time]
+steps = {steps}
+warmup = 2.0
+[output]
+every = 50
+trajectory = false
+"""
+
+
+@pytest.mark.parametrize("st,warned", [(0.5, True), (5.0, False)])
+def test_dps_runs_dominated_by_repeated_collisions_say_so(write_scene, tmp_path, st, warned):
+    """phi = 0.05, 10 strain units: the study finds 99% repeats at St = 0.5 and 4% at St = 5;
+    the first encounters stay near the Smoluchowski rate 8 phi gamma / pi either way."""
+    path = write_scene(DPS_SCENE.format(phi=0.05, st=st, steps=int(round(10.0 / min(0.01, 0.05 * st)))))
+    assert main(["run", str(path), "--out", str(tmp_path / "d"), "-q"]) == 0
+    res = json.loads((tmp_path / "d" / "results.json").read_text())
+    assert any("repeat the same pair" in w for w in res["warnings"]) == warned
+    if warned:
+        # quenched: binary encounters follow Smoluchowski (Poisson counts of ~100 encounters: 20%)
+        check_close("DPS, phi = 0.05, St = 0.5: first-encounter frequency", res["statistics"]["first_collision_frequency"],
+                    8 * 0.05 / math.pi, rtol=0.2, reference="Smoluchowski 8 phi gamma / pi (shear-induced encounters)",
+                    tolerance_from="Poisson error of ~100 encounters in 10 strain units")
+
+
+def test_dps_event_explosion_stops_with_a_clear_message(write_scene, tmp_path, capsys):
+    """phi = 0.1, St = 0.1, e = 1: drag-damped rebounds collapse in finite time (the study: every
+    phi at St = 0.1); the run stops in one line naming the cause, exit 1, no traceback."""
+    path = write_scene(DPS_SCENE.format(phi=0.1, st=0.1, steps=1000))
+    assert main(["run", str(path), "--out", str(tmp_path / "x"), "-q"]) == 1
+    err = capsys.readouterr().err
+    assert "inelastic collapse" in err and "raise St or e" in err and "Traceback" not in err
