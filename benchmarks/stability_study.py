@@ -20,7 +20,12 @@ collisions that repeat the same pair's within one strain unit (``dps.REPEAT_LIMI
 the run warns that its collision statistics are not binary collisions), and the total and
 first-encounter collision frequencies against the Smoluchowski rate 8 phi gamma / pi.
 
-Writes docs/data/stability.json and docs/img/stability_ab4.png, stability_dps.png.  Run (~12
+Part 4, under-resolved envelopes: the errors of V and Omega against the resolution, read from
+the accuracy study's data (docs/data/accuracy_cost.json, benchmarks/accuracy_cost.py), with the
+thresholds at which the backends warn (spectral: sigma'/dx < 1; FE: h > 2.5 sigma').
+
+Writes docs/data/stability.json and docs/img/stability_ab4.png, stability_dps.png,
+stability_resolution.png.  Run (~12
 minutes on 2 cores; ``--parts dps`` reruns one part and keeps the others' data):
 
     .venv/bin/python benchmarks/stability_study.py [--quick] [--parts ab4 contact dps]
@@ -216,6 +221,56 @@ def dps_figure(rows: list[dict], path: Path) -> None:
     fig.savefig(path, dpi=110)
 
 
+def resolution_study() -> list[dict]:
+    """Error against resolution from docs/data/accuracy_cost.json (benchmarks/accuracy_cost.py), with
+    the warnings' thresholds: spectral sigma'/dx of the smallest sphere, FE h/sigma' (largest edge)."""
+    from fcmfem.fem.options import RESOLUTION_LIMIT
+    from fcmfem.forcing import dipole_sigma
+    from fcmfem.spectral import MIN_POINTS_PER_SIGMA
+
+    data = json.loads((ROOT / "docs" / "data" / "accuracy_cost.json").read_text())
+    rows = []
+    for pt in data["points"]:
+        scene = data["scenes"][pt["scene"]]
+        if pt["scene"] == "wall":
+            continue
+        sd = float(dipole_sigma(min(scene["keys"]["particles"]["radius"])))
+        side = scene["keys"]["domain"]["size"][0]
+        if pt["backend"] == "spectral":
+            x, limit = sd / (side / pt["solver"]["grid"][0]), MIN_POINTS_PER_SIGMA
+        else:
+            x, limit = pt["h_max"] / sd, RESOLUTION_LIMIT
+        rows.append({"scene": pt["scene"], "family": pt["family"], "backend": pt["backend"], "x": x, "limit": limit,
+                     "warned": x < limit if pt["backend"] == "spectral" else x > limit, **pt["error"]})
+    return rows
+
+
+def resolution_figure(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
+    for ax, backend, xlabel in ((axes[0], "spectral", "sigma'/dx (grid points per dipole width)"),
+                                (axes[1], "fem", "h/sigma' (largest cell edge near the sphere)")):
+        for k, (scene, family) in enumerate(sorted({(r["scene"], r["family"]) for r in rows if r["backend"] == backend})):
+            sel = sorted((r for r in rows if r["family"] == family and r["scene"] == scene), key=lambda r: r["x"])
+            for q, mk in (("V", "o-"), ("Omega", "s--")):
+                ax.plot([r["x"] for r in sel], [r[q] for r in sel], mk, color=f"C{k}", ms=4,
+                        label=f"{q}, {scene}, {family}")
+        lim = next(r["limit"] for r in rows if r["backend"] == backend)
+        ax.axvline(lim, color="k", ls=":", label="warning " + ("below" if backend == "spectral" else "above"))
+        ax.axhline(1e-2, color="0.6", lw=0.8)
+        ax.set_yscale("log")
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("relative error")
+        ax.legend(fontsize=5)
+    fig.suptitle("Under-resolved envelopes: error against resolution (data: benchmarks/accuracy_cost.py)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
 def figure(rows: list[dict], path: Path) -> None:
     import matplotlib
 
@@ -247,7 +302,8 @@ def figure(rows: list[dict], path: Path) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--parts", nargs="*", default=["ab4", "contact", "dps"], choices=["ab4", "contact", "dps"])
+    ap.add_argument("--parts", nargs="*", default=["ab4", "contact", "dps", "resolution"],
+                    choices=["ab4", "contact", "dps", "resolution"])
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.ERROR)
     t0 = time.perf_counter()
@@ -270,6 +326,9 @@ def main(argv=None) -> int:
         st = (0.2, 1.0, 5.0) if args.quick else (0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0)
         data["dps"] = dps_study((0.05,) if args.quick else (0.02, 0.05, 0.1), st, 4.0 if args.quick else 10.0)
         dps_figure(data["dps"], ROOT / "docs" / "img" / "stability_dps.png")
+    if "resolution" in args.parts:
+        data["resolution"] = resolution_study()
+        resolution_figure(data["resolution"], ROOT / "docs" / "img" / "stability_resolution.png")
     data.update({"command": "benchmarks/stability_study.py" + (" --quick" if args.quick else ""),
                  "machine": f"{platform.node()} ({platform.machine()}, 2 cores)", "date": time.strftime("%Y-%m-%d"),
                  "seconds_last_parts": time.perf_counter() - t0})

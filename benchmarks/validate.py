@@ -121,6 +121,15 @@ def stability_rows(d: dict) -> list[dict]:
         out.append(row(case + "share of repeated collisions", "warning above dps.REPEAT_LIMIT", r["repeat_fraction"],
                        r["limit"], "warned iff above", r["warned"] == (r["repeat_fraction"] > r["limit"]),
                        "binary-collision theory does not describe chattering pairs"))
+    for r in d.get("resolution", []):
+        if r["scene"] != "sphere" and r["backend"] == "spectral":
+            continue
+        knob = "sigma'/dx" if r["backend"] == "spectral" else "h/sigma'"
+        worst = max(r["V"], r["Omega"])
+        out.append(row(f"under-resolved envelope, {r['scene']}, {r['family']}, {knob} = {r['x']:.2f}: worst of V, Omega "
+                       "error", "converged solve (accuracy study)", worst, None,
+                       "warned" if r["warned"] else "no warning", None if r["warned"] or worst <= 0.02 else False,
+                       "a result without a warning should be within ~2%"))
     c = d["contact"]
     out.append(row("two spheres pushed together, no barrier: deepest overlap (radii)", "FCM spheres interpenetrate; "
                    "the run must report it", c["none"]["min_gap"], None, "< 0 (detected)", c["none"]["min_gap"] < 0,
@@ -215,7 +224,7 @@ STUDIES = [
           "sedimentation.json", sedimentation_rows, ["hindered_settling.png"], "sedimentation.md", 3),
     Study("inelastic", ["benchmarks/inelastic_study.py"], "inelastic.json", inelastic_rows, [], "dps.md", 10),
     Study("stability", ["benchmarks/stability_study.py"], "stability.json", stability_rows,
-          ["stability_ab4.png", "stability_dps.png"], "validation.md", 12),
+          ["stability_ab4.png", "stability_dps.png", "stability_resolution.png"], "validation.md", 12),
     Study("dps-lammps", ["benchmarks/dps_lammps.py"], "dps_lammps.json", lammps_rows, ["dps_lammps.png"], "dps.md", 15),
     Study("accuracy-cost", ["benchmarks/accuracy_cost.py"], "accuracy_cost.json", accuracy_rows,
           ["accuracy_cost_sphere.png", "accuracy_cost_suspension.png", "accuracy_cost_wall.png"], "accuracy.md", 9),

@@ -209,3 +209,30 @@ def test_dps_event_explosion_stops_with_a_clear_message(write_scene, tmp_path, c
     assert main(["run", str(path), "--out", str(tmp_path / "x"), "-q"]) == 1
     err = capsys.readouterr().err
     assert "inelastic collapse" in err and "raise St or e" in err and "Traceback" not in err
+
+
+def test_spectral_resolution_warning_fires_where_the_errors_pass_the_percent_level():
+    """One sphere with a force and a torque, L = 2 pi a (the accuracy study's scene): the grid
+    warns below sigma'/dx = 1.  Here V and Omega are off by 7e-4 at 0.87 (12^3) against a
+    converged solve, and by 3e-6 at 1.16 (16^3); with shear and stresslets the study measures
+    5e-3 and 4.5e-2 at 0.87 (benchmarks/stability_study.py part 4)."""
+    from fcmfem.forcing import dipole_tensor
+    from fcmfem.spectral import SpectralBackend
+
+    side = 2 * math.pi
+    x = np.array([[side / 2 + 0.3, side / 2 + 0.1, side / 2 - 0.2]])
+    f, t = np.array([[0.6, 0.8, 0.0]]), np.array([[0.0, 0.3, 1.0]])
+
+    def solve(n):
+        be = SpectralBackend([side] * 3, 1.0, (n,) * 3, time_fft=False)
+        m = be.solve(x, np.ones(1), f, dipole_tensor(t, None, 1), want_strain=False)
+        return m, be.warnings(x, np.ones(1))
+
+    ref, _ = solve(48)
+    for n, warned, worst in ((12, True, 3e-4), (16, False, 1e-4)):
+        m, w = solve(n)
+        err = max(np.abs(m.velocity - ref.velocity).max() / np.abs(ref.velocity).max(),
+                  np.abs(m.angular_velocity - ref.angular_velocity).max() / np.abs(ref.angular_velocity).max())
+        assert any("under-resolves the envelope sigma'" in s for s in w) == warned
+        # warned: the error is past 3e-4; not warned: below 1e-4 (exponential convergence in sigma'/dx)
+        assert (err > worst) if warned else (err < worst), (n, err)
