@@ -320,7 +320,8 @@ def sphere_truth(scene: Scene) -> dict[str, np.ndarray]:
 def wall_check(ref: Measured, scene: Scene) -> dict:
     """The reference FE's force-only mobility against the one-wall rigid-sphere series."""
     sys.path.insert(0, str(ROOT / "tests"))
-    from test_wall_mobility import normal_mobility, parallel_mobility
+    from fcmfem.theory import normal_wall_mobility as normal_mobility
+    from fcmfem.theory import parallel_wall_mobility as parallel_mobility
 
     res = mobility(ref.backend, scene, force=np.array([[1.0, 1.0, 0.0]]), torque=np.zeros((1, 3)))
     v = res.velocity[0] * 6 * math.pi * VISCOSITY * scene.radii[0]

@@ -24,8 +24,13 @@ Part 4, under-resolved envelopes: the errors of V and Omega against the resoluti
 the accuracy study's data (docs/data/accuracy_cost.json, benchmarks/accuracy_cost.py), with the
 thresholds at which the backends warn (spectral: sigma'/dx < 1; FE: h > 2.5 sigma').
 
+Part 5, a sphere at a wall: the FE mobility of a rigid FCM sphere at h = 1.05-3a from a plane
+wall against Brenner's exact normal result (and Faxén's parallel one at h >= 2a), and where
+the envelope-cut warning fires.  FCM has no lubrication with the wall: it is 0.4% off at 1.75a,
+3.4% at 1.5a, 31% at 1.2a; the warning fires below 1.74a.
+
 Writes docs/data/stability.json and docs/img/stability_ab4.png, stability_dps.png,
-stability_resolution.png.  Run (~12
+stability_resolution.png, stability_wall.png.  Run (~12
 minutes on 2 cores; ``--parts dps`` reruns one part and keeps the others' data):
 
     .venv/bin/python benchmarks/stability_study.py [--quick] [--parts ab4 contact dps]
@@ -221,6 +226,65 @@ def dps_figure(rows: list[dict], path: Path) -> None:
     fig.savefig(path, dpi=110)
 
 
+def wall_study(heights) -> list[dict]:
+    """FE mobility of a rigid FCM sphere at centre distance h from a plane wall, normal (Brenner,
+    exact at every h) and parallel (Faxén, h >= 2a), and whether the backend warns that the wall
+    cuts its envelope (the set-up of tests/test_wall_mobility.py: 64a Couette cell, graded mesh,
+    P2, LU)."""
+    from fcmfem.fem import FEMBackend
+    from fcmfem.mobility import solve_mobility
+    from fcmfem.theory import normal_wall_mobility, parallel_wall_mobility
+    from meshes.couette_graded import CouetteMesh, make_couette_mesh
+
+    cell, rows = 64.0, []
+    with tempfile.TemporaryDirectory() as tmp:
+        for h in heights:
+            centre = (cell / 2, h, cell / 2)
+            # the sphere's cells (0.2a) also fill its gap to the wall
+            spec = CouetteMesh((cell,) * 3, h_bulk=16.0, h_wall=16.0, grading=0.25, points=[centre], h_point=0.2)
+            be = FEMBackend("couette", [cell] * 3, 1.0, mesh=str(make_couette_mesh(Path(tmp) / f"w{h}.msh", spec)),
+                            linear="lu")
+            res = solve_mobility(be, np.array([centre]), np.ones(1), force=np.array([[1.0, 1.0, 0.0]]),
+                                 dipole="stresslet", rtol=1e-8)
+            warned = any("wall" in w and "cut" in w for w in be.warnings(np.array([centre]), np.ones(1)))
+            be.close()
+            v = res.velocity[0] * 6.0 * math.pi
+            rows.append({"h": h, "normal_fe": float(v[1]), "normal_exact": normal_wall_mobility(h),
+                         "parallel_fe": float(v[0]), "parallel_faxen": parallel_wall_mobility(h) if h >= 2.0 else None,
+                         "warned": warned})
+            r = rows[-1]
+            faxen = "" if r["parallel_faxen"] is None else f" vs Faxen {r['parallel_faxen']:.4f}"
+            print(f"wall h = {h}a: normal FE {r['normal_fe']:.4f} vs Brenner {r['normal_exact']:.4f} "
+                  f"({r['normal_fe'] / r['normal_exact'] - 1:+.1%}), parallel FE {r['parallel_fe']:.4f}{faxen}"
+                  f"{' WARNED' if warned else ''}", flush=True)
+    return rows
+
+
+def wall_figure(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    h = [r["h"] for r in rows]
+    ax.plot(h, [abs(r["normal_fe"] / r["normal_exact"] - 1) for r in rows], "o-", label="normal, against Brenner (exact)")
+    par = [r for r in rows if r["parallel_faxen"] is not None]
+    ax.plot([r["h"] for r in par], [abs(r["parallel_fe"] / r["parallel_faxen"] - 1) for r in par], "s--",
+            label="parallel, against Faxén (h >= 2a)")
+    warned = [r["h"] for r in rows if r["warned"]]
+    if warned:
+        ax.axvspan(min(h) - 0.02, max(warned), color="C3", alpha=0.12, label="the run warns: the wall cuts the envelope")
+    ax.axhline(0.02, color="0.6", lw=0.8)
+    ax.set_yscale("log")
+    ax.set_xlabel("centre distance from the wall h/a")
+    ax.set_ylabel("|FE FCM / rigid sphere - 1|")
+    ax.set_title("A sphere at a wall: FCM (no lubrication) against the rigid sphere", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
 def resolution_study() -> list[dict]:
     """Error against resolution from docs/data/accuracy_cost.json (benchmarks/accuracy_cost.py), with
     the warnings' thresholds: spectral sigma'/dx of the smallest sphere, FE h/sigma' (largest edge)."""
@@ -302,8 +366,8 @@ def figure(rows: list[dict], path: Path) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--parts", nargs="*", default=["ab4", "contact", "dps", "resolution"],
-                    choices=["ab4", "contact", "dps", "resolution"])
+    ap.add_argument("--parts", nargs="*", default=["ab4", "contact", "dps", "resolution", "wall"],
+                    choices=["ab4", "contact", "dps", "resolution", "wall"])
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.ERROR)
     t0 = time.perf_counter()
@@ -326,6 +390,9 @@ def main(argv=None) -> int:
         st = (0.2, 1.0, 5.0) if args.quick else (0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0)
         data["dps"] = dps_study((0.05,) if args.quick else (0.02, 0.05, 0.1), st, 4.0 if args.quick else 10.0)
         dps_figure(data["dps"], ROOT / "docs" / "img" / "stability_dps.png")
+    if "wall" in args.parts:
+        data["wall"] = wall_study((1.1, 2.0) if args.quick else (1.05, 1.1, 1.2, 1.35, 1.5, 1.75, 2.0, 3.0))
+        wall_figure(data["wall"], ROOT / "docs" / "img" / "stability_wall.png")
     if "resolution" in args.parts:
         data["resolution"] = resolution_study()
         resolution_figure(data["resolution"], ROOT / "docs" / "img" / "stability_resolution.png")

@@ -130,6 +130,13 @@ def stability_rows(d: dict) -> list[dict]:
                        "error", "converged solve (accuracy study)", worst, None,
                        "warned" if r["warned"] else "no warning", None if r["warned"] or worst <= 0.02 else False,
                        "a result without a warning should be within ~2%"))
+    for r in d.get("wall", []):
+        dev = r["normal_fe"] / r["normal_exact"] - 1
+        out.append(row(f"FE sphere at h = {r['h']}a from a wall, normal mobility", "Brenner 1961 (exact, with "
+                       "lubrication at contact)", r["normal_fe"], r["normal_exact"],
+                       "warned" if r["warned"] else "1.7% without a warning",
+                       True if r["warned"] else abs(dev) <= 0.017, "FCM has no wall lubrication; the envelope-cut "
+                       "warning fires below h = 1.74a"))
     c = d["contact"]
     out.append(row("two spheres pushed together, no barrier: deepest overlap (radii)", "FCM spheres interpenetrate; "
                    "the run must report it", c["none"]["min_gap"], None, "< 0 (detected)", c["none"]["min_gap"] < 0,
@@ -224,7 +231,8 @@ STUDIES = [
           "sedimentation.json", sedimentation_rows, ["hindered_settling.png"], "sedimentation.md", 3),
     Study("inelastic", ["benchmarks/inelastic_study.py"], "inelastic.json", inelastic_rows, [], "dps.md", 10),
     Study("stability", ["benchmarks/stability_study.py"], "stability.json", stability_rows,
-          ["stability_ab4.png", "stability_dps.png", "stability_resolution.png"], "validation.md", 12),
+          ["stability_ab4.png", "stability_dps.png", "stability_resolution.png", "stability_wall.png"],
+          "validation.md", 13),
     Study("dps-lammps", ["benchmarks/dps_lammps.py"], "dps_lammps.json", lammps_rows, ["dps_lammps.png"], "dps.md", 15),
     Study("accuracy-cost", ["benchmarks/accuracy_cost.py"], "accuracy_cost.json", accuracy_rows,
           ["accuracy_cost_sphere.png", "accuracy_cost_suspension.png", "accuracy_cost_wall.png"], "accuracy.md", 9),

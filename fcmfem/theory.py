@@ -379,6 +379,45 @@ def isotropic_self_diffusivity(T: float, tau_p: float, tau_c: float, e: float = 
 # ----------------------------------------------------------------------------------------
 # Stokes flows in bounded vessels (the references of the pipe, annulus and container tests)
 # ----------------------------------------------------------------------------------------
+def brenner_drag(h_over_a: float, tol: float = 1e-15) -> float:
+    """Brenner's exact drag factor beta = F / (6 pi mu a V) of a sphere moving towards a plane wall.
+
+    Brenner (1961), bispherical coordinates, alpha = arccosh(h/a) for a centre at h:
+    beta = (4/3) sinh(alpha) sum_n n(n+1)/((2n-1)(2n+3)) [(2 sinh((2n+1)alpha) + (2n+1) sinh(2 alpha))
+    / (4 sinh^2((n+1/2)alpha) - (2n+1)^2 sinh^2(alpha)) - 1]; beta ~ a/(h - a) at contact
+    (lubrication).  tests/test_wall_mobility.py checks it against Brenner's table.
+    """
+    alpha = math.acosh(h_over_a)
+    total, n = 0.0, 1
+    while True:
+        k = n * (n + 1) / ((2 * n - 1) * (2 * n + 3))
+        # numerator and denominator scaled by exp(-(2n+1) alpha) so that large n cannot overflow
+        e = math.exp(-(2 * n + 1) * alpha)
+        num = (1.0 - e * e) + (2 * n + 1) * math.sinh(2 * alpha) * e
+        den = (1.0 - 2.0 * e + e * e) - (2 * n + 1) ** 2 * math.sinh(alpha) ** 2 * e
+        term = k * (num / den - 1.0)
+        total += term
+        if abs(term) < tol * abs(total) or n > 10000:
+            return 4.0 / 3.0 * math.sinh(alpha) * total
+        n += 1
+
+
+def normal_wall_mobility(h_over_a: float) -> float:
+    """V / (F / 6 pi mu a) of a sphere moving normal to one plane wall (Brenner 1961)."""
+    return 1.0 / brenner_drag(h_over_a)
+
+
+def parallel_wall_mobility(h_over_a: float) -> float:
+    """V / (F / 6 pi mu a) of a torque-free sphere moving parallel to one plane wall.
+
+    Faxén's reflection series (1923, as quoted by Goldman, Cox & Brenner 1967): 1 - (9/16)(a/h)
+    + (1/8)(a/h)^3 - (45/256)(a/h)^4 - (1/16)(a/h)^5; its last term is 0.2% at h = 2a, and it
+    fails near contact (h - a < a), where the mobility falls logarithmically.
+    """
+    x = 1.0 / h_over_a
+    return 1.0 - 9.0 / 16.0 * x + x**3 / 8.0 - 45.0 / 256.0 * x**4 - x**5 / 16.0
+
+
 def bohlin_pipe_mobility(lam: float) -> float:
     """U / U_Stokes of a sphere moving along the axis of a circular pipe, lam = a / R.
 

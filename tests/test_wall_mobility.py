@@ -56,6 +56,8 @@ pytest.importorskip("dolfinx")
 pytest.importorskip("dolfinx_mpc")
 
 from fcmfem.fem import FEMBackend  # noqa: E402
+from fcmfem.theory import brenner_drag, normal_wall_mobility as normal_mobility  # noqa: E402
+from fcmfem.theory import parallel_wall_mobility as parallel_mobility  # noqa: E402
 from fcmfem.mobility import solve_mobility  # noqa: E402
 from meshes.couette_graded import CouetteMesh, make_couette_mesh  # noqa: E402
 from validation import check_close  # noqa: E402
@@ -66,34 +68,6 @@ CELL = 64.0 * A
 H_POINT, GRADING, H_BULK = 0.2 * A, 0.25, 16.0 * A
 FCM_MODEL, MESH = 0.01, 0.005
 IMAGES = {"normal": 0.002, "parallel": 0.005}
-
-
-def brenner_drag(h_over_a: float, tol: float = 1e-15) -> float:
-    """Brenner's exact drag factor beta = F / (6 pi mu a V) of a sphere moving towards a wall."""
-    alpha = math.acosh(h_over_a)
-    total, n = 0.0, 1
-    while True:
-        k = n * (n + 1) / ((2 * n - 1) * (2 * n + 3))
-        # numerator and denominator scaled by exp(-(2n+1) alpha) so that large n cannot overflow
-        e = math.exp(-(2 * n + 1) * alpha)
-        num = (1.0 - e * e) + (2 * n + 1) * math.sinh(2 * alpha) * e
-        den = (1.0 - 2.0 * e + e * e) - (2 * n + 1) ** 2 * math.sinh(alpha) ** 2 * e
-        term = k * (num / den - 1.0)
-        total += term
-        if abs(term) < tol * abs(total) or n > 10000:
-            return 4.0 / 3.0 * math.sinh(alpha) * total
-        n += 1
-
-
-def normal_mobility(h_over_a: float) -> float:
-    """V / (F / 6 pi mu a) of a sphere moving normal to one plane wall (Brenner 1961)."""
-    return 1.0 / brenner_drag(h_over_a)
-
-
-def parallel_mobility(h_over_a: float) -> float:
-    """V / (F / 6 pi mu a) of a torque-free sphere moving parallel to one plane wall (Faxén)."""
-    x = 1.0 / h_over_a
-    return 1.0 - 9.0 / 16.0 * x + x**3 / 8.0 - 45.0 / 256.0 * x**4 - x**5 / 16.0
 
 
 def test_brenner_series_matches_its_table_and_reflections():
@@ -143,3 +117,23 @@ def test_wall_mobility(wall_sphere, direction, axis, truth):
                 "Faxén series (Goldman, Cox & Brenner 1967; Swan & Brady 2007)",
                 tolerance_from="FCM Gaussian vs rigid sphere 1% + P2 mesh 0.5% + second wall/periodic images")
     assert abs(v[2]) < 1e-3  # no motion across the force plane beyond the mesh's asymmetry
+
+
+@pytest.mark.parametrize("h, warned", [(1.5, True), (1.75, False)])
+def test_the_wall_warning_marks_where_fcm_leaves_the_rigid_sphere(tmp_path, h, warned):
+    """Towards the wall FCM has no lubrication: its normal mobility stays finite at contact.  The
+    study (benchmarks/stability_study.py part 5) finds it 0.4% off Brenner at h = 1.75a and 3.4%
+    at 1.5a (31% at 1.2a); the envelope-cut warning (monopole mass beyond the wall > 1e-3, i.e.
+    h < 1.74a) falls in between."""
+    centre = (CELL / 2, h * A, CELL / 2)
+    spec = CouetteMesh((CELL, CELL, CELL), h_bulk=H_BULK, h_wall=H_BULK, grading=GRADING, points=[centre],
+                       h_point=H_POINT)
+    be = FEMBackend("couette", [CELL] * 3, 1.0, mesh=str(make_couette_mesh(tmp_path / "w.msh", spec)), linear="lu")
+    res = solve_mobility(be, np.array([centre]), np.array([A]), force=np.array([[0.0, 1.0, 0.0]]),
+                         dipole="stresslet", rtol=1e-8)
+    w = be.warnings(np.array([centre]), np.array([A]))
+    be.close()
+    deviation = abs(res.velocity[0, 1] * 6.0 * math.pi * A / normal_mobility(h) - 1.0)
+    assert any("a wall cuts the envelopes" in s for s in w) == warned
+    # warned: beyond the 1.7% the h >= 2a test allows; not warned: within it
+    assert (deviation > FCM_MODEL + MESH + IMAGES["normal"]) == warned, deviation
