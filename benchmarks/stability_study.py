@@ -288,7 +288,7 @@ def wall_figure(rows: list[dict], path: Path) -> None:
 def resolution_study() -> list[dict]:
     """Error against resolution from docs/data/accuracy_cost.json (benchmarks/accuracy_cost.py), with
     the warnings' thresholds: spectral sigma'/dx of the smallest sphere, FE h/sigma' (largest edge)."""
-    from fcmfem.fem.options import RESOLUTION_LIMIT
+    from fcmfem.fem.options import RESOLUTION_LIMIT, ROTATION_LIMIT
     from fcmfem.forcing import dipole_sigma
     from fcmfem.spectral import MIN_POINTS_PER_SIGMA
 
@@ -304,8 +304,10 @@ def resolution_study() -> list[dict]:
             x, limit = sd / (side / pt["solver"]["grid"][0]), MIN_POINTS_PER_SIGMA
         else:
             x, limit = pt["h_max"] / sd, RESOLUTION_LIMIT
+        rot = ROTATION_LIMIT.get(pt["solver"].get("degree", 2), limit) if pt["backend"] == "fem" else limit
         rows.append({"scene": pt["scene"], "family": pt["family"], "backend": pt["backend"], "x": x, "limit": limit,
-                     "warned": x < limit if pt["backend"] == "spectral" else x > limit, **pt["error"]})
+                     "rotation_limit": rot, "warned": x < limit if pt["backend"] == "spectral" else x > limit,
+                     "rotation_warned": x < limit if pt["backend"] == "spectral" else x > rot, **pt["error"]})
     return rows
 
 

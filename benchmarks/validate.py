@@ -125,11 +125,10 @@ def stability_rows(d: dict) -> list[dict]:
         if r["scene"] != "sphere" and r["backend"] == "spectral":
             continue
         knob = "sigma'/dx" if r["backend"] == "spectral" else "h/sigma'"
-        worst = max(r["V"], r["Omega"])
-        out.append(row(f"under-resolved envelope, {r['scene']}, {r['family']}, {knob} = {r['x']:.2f}: worst of V, Omega "
-                       "error", "converged solve (accuracy study)", worst, None,
-                       "warned" if r["warned"] else "no warning", None if r["warned"] or worst <= 0.02 else False,
-                       "a result without a warning should be within ~2%"))
+        for q, warned in (("V", r["warned"]), ("Omega", r.get("rotation_warned", r["warned"]))):
+            out.append(row(f"under-resolved envelope, {r['scene']}, {r['family']}, {knob} = {r['x']:.2f}: {q} error",
+                           "converged solve (accuracy study)", r[q], None, "warned" if warned else "no warning",
+                           None if warned else r[q] <= 0.02, "a result without a warning should be within ~2%"))
     for r in d.get("wall", []):
         dev = r["normal_fe"] / r["normal_exact"] - 1
         out.append(row(f"FE sphere at h = {r['h']}a from a wall, normal mobility", "Brenner 1961 (exact, with "
@@ -202,7 +201,7 @@ def spectral_cost_rows(d: dict) -> list[dict]:
         out.append(row(f"spectral solve / bare FFTs in a user's fcmfem run, {r['particles']} spheres, "
                        f"{d['grid']}^3, {r['workers']} worker(s)", "3 rfftn + 3 irfftn of the grid, same run",
                        r["user_ratio"], 1.5, "<= 1.5 (the issue's target)", r["user_ratio"] <= 1.5,
-                       "timed on a loaded machine: rerun quiet"))
+                       "not met: spreading and filtering cost about as much as the FFTs"))
     return out
 
 

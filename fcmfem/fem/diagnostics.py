@@ -16,7 +16,7 @@ from scipy.special import erf
 from dolfinx import fem, io
 
 from .. import forcing
-from .options import NET_FORCE_TEXT, RESOLUTION_LIMIT, WALL_MASS_LIMIT
+from .options import NET_FORCE_TEXT, RESOLUTION_LIMIT, ROTATION_LIMIT, WALL_MASS_LIMIT
 from .quadrature import EnvelopeQuadrature
 
 
@@ -42,7 +42,8 @@ def envelope_warnings(quad: EnvelopeQuadrature, comm: MPI.Comm, positions: np.nd
     """Resolution and wall warnings for particles at positions (N,3) with radii (N,).
 
     Resolution: the longest edge h of the cells within one sigma of a centre must not
-    exceed RESOLUTION_LIMIT * sigma' (see its comment for the measured error).  Walls at
+    exceed RESOLUTION_LIMIT * sigma' (see its comment for the measured error), nor, for the
+    rotation rates and stresslets, ROTATION_LIMIT[degree] * sigma' (a softer warning).  Walls at
     y = 0 and y = ``wall_gap`` (Couette; None: no walls): the fraction of the monopole
     envelope's mass inside the gap is reported when more than WALL_MASS_LIMIT of it lies
     beyond a wall (that part is cut off, not spread).  A curved wall at distance
@@ -55,18 +56,30 @@ def envelope_warnings(quad: EnvelopeQuadrature, comm: MPI.Comm, positions: np.nd
     env = forcing.Envelopes.from_radii(radii, truncation)
     out = []
     coarse = []  # (h / sigma', particle, h)
+    gradients = []  # the same, for the cells too coarse for the rotation rates and stresslets only
+    rotation_limit = ROTATION_LIMIT.get(quad.element_degree, RESOLUTION_LIMIT)
     for i in range(n):
         cells = quad.candidate_cells(positions[i], float(env.sigma[i]))
         h_loc = float(quad.max_edge[cells].max()) if cells.size else 0.0
         h = comm.allreduce(h_loc, op=MPI.MAX)
         if h > RESOLUTION_LIMIT * env.sigma_dipole[i]:
             coarse.append((h / env.sigma_dipole[i], i, h))
+        elif h > rotation_limit * env.sigma_dipole[i]:
+            gradients.append((h / env.sigma_dipole[i], i, h))
     if coarse:
         ratio, worst, h = max(coarse)
         who = f"particle {worst}" if len(coarse) == 1 else f"{len(coarse)} of {n} particles (worst: particle {worst})"
         out.append(f"mesh under-resolves the envelopes of {who}: local cell edge h = {h:.3g} = {ratio:.2f} sigma' > "
                    f"{RESOLUTION_LIMIT} sigma' (sigma' = {env.sigma_dipole[worst]:.3g}); refine the mesh to "
                    f"h <= {RESOLUTION_LIMIT * env.sigma_dipole[worst]:.3g} there (solver.cells, solver.mesh_size)")
+    if gradients:
+        ratio, worst, h = max(gradients)
+        who = (f"particle {worst}" if len(gradients) == 1
+               else f"{len(gradients)} of {n} particles (worst: particle {worst})")
+        out.append(f"mesh resolves the velocities but not the rotation rates and stresslets of {who}: local cell edge "
+                   f"h = {h:.3g} = {ratio:.2f} sigma' > {rotation_limit} sigma' (P{quad.element_degree}; their errors "
+                   f"reach 2-10% between {rotation_limit} and {RESOLUTION_LIMIT} sigma', docs/validation.md); refine to "
+                   f"h <= {rotation_limit * env.sigma_dipole[worst]:.3g} there if they matter")
     cut = []  # (monopole mass inside, particle, dipole mass inside)
     if wall_gap is not None:
         for i in range(n):

@@ -22,6 +22,12 @@ NET_FORCE = ("flux", "balanced", "walls")
 #: tests/test_fem_fcm.py): h/sigma' = 4.0 / 3.0 / 2.4 / 2.0 give V errors 1.2% / 0.44% / 0.17% /
 #: 0.12% and Omega errors 9.6% / 4.2% / 2.0% / 1.1%; at the limit 2.5 both are about 2% or less.
 RESOLUTION_LIMIT = 2.5
+#: The same limit for the rotation rates and stresslets (velocity gradients), per velocity degree.
+#: The accuracy study (benchmarks/accuracy_cost.py: a sphere with a force and a torque in shear,
+#: the disturbance rotation Omega' against a converged spectral solve) measured Omega' errors of
+#: 10% / 5.7% / 2.1% at h/sigma' = 2.4 / 2.0 / 1.5 with P2, and 8.1% / 2.6% at 4.0 / 3.0 with P3:
+#: within 2% below these limits (benchmarks/stability_study.py part 4).
+ROTATION_LIMIT = {2: 1.45, 3: 2.8}
 #: Fraction of the monopole envelope mass outside the fluid above which a wall warning is issued.
 WALL_MASS_LIMIT = 1e-3
 
