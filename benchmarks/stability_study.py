@@ -134,6 +134,21 @@ def ab4_study(phis, n: int, seeds, strain: float) -> list[dict]:
     return rows
 
 
+def pyplot():
+    """matplotlib's pyplot on the off-screen backend."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save(fig, path: Path) -> None:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
 def contact_study() -> dict:
     """Two spheres pushed together, without and with the barrier: deepest overlap and warnings."""
     out = {}
@@ -194,11 +209,7 @@ def dps_study(phis, stokes, strain: float) -> list[dict]:
 
 
 def dps_figure(rows: list[dict], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.6))
     for k, phi in enumerate(sorted({r["phi"] for r in rows})):
         sel = [r for r in rows if r["phi"] == phi and r["repeat_fraction"] is not None]
@@ -222,8 +233,7 @@ def dps_figure(rows: list[dict], path: Path) -> None:
     ax2.set_ylabel("collision frequency / (8 phi gamma / pi)")
     ax2.legend(fontsize=6)
     fig.suptitle("DPS at low Stokes number: repeated collisions of the same pair", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save(fig, path)
 
 
 def wall_study(heights) -> list[dict]:
@@ -261,11 +271,7 @@ def wall_study(heights) -> list[dict]:
 
 
 def wall_figure(rows: list[dict], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 4))
     h = [r["h"] for r in rows]
     ax.plot(h, [abs(r["normal_fe"] / r["normal_exact"] - 1) for r in rows], "o-", label="normal, against Brenner (exact)")
@@ -281,8 +287,7 @@ def wall_figure(rows: list[dict], path: Path) -> None:
     ax.set_ylabel("|FE FCM / rigid sphere - 1|")
     ax.set_title("A sphere at a wall: FCM (no lubrication) against the rigid sphere", fontsize=9)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save(fig, path)
 
 
 def resolution_study() -> list[dict]:
@@ -312,11 +317,7 @@ def resolution_study() -> list[dict]:
 
 
 def resolution_figure(rows: list[dict], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
     for ax, backend, xlabel in ((axes[0], "spectral", "sigma'/dx (grid points per dipole width)"),
                                 (axes[1], "fem", "h/sigma' (largest cell edge near the sphere)")):
@@ -333,16 +334,11 @@ def resolution_figure(rows: list[dict], path: Path) -> None:
         ax.set_ylabel("relative error")
         ax.legend(fontsize=5)
     fig.suptitle("Under-resolved envelopes: error against resolution (data: benchmarks/accuracy_cost.py)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save(fig, path)
 
 
 def figure(rows: list[dict], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 4))
     for r in rows:
         for c in r["runs"]:
@@ -361,8 +357,7 @@ def figure(rows: list[dict], path: Path) -> None:
     ax.set_yscale("log")
     ax.legend(fontsize=7)
     ax.set_title("AB4 with the thesis barrier: stability limit against phi", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save(fig, path)
 
 
 def main(argv=None) -> int:
