@@ -9,8 +9,8 @@ cloud, taylor-couette), two runs through the scene route:
    at the requested accuracy; the largest particle velocity difference over the RMS velocity
    without the imposed flow must be within the accuracy;
 2. cost: the demo's own dynamic run (at most ``STEPS`` of its steps; ``--smoke`` sizes with
-   ``--quick``) with and without auto, whole ``run_scene`` wall time each (auto's includes its
-   pilot, which longer runs amortise).
+   ``--quick``) with and without auto: whole ``run_scene`` wall time each (auto's includes its
+   pilot, which longer runs amortise) and the stepping time per step.
 
 Writes docs/data/auto.json.  Run (about 10 minutes on 2 cores; --quick: the smoke scenes):
 
@@ -42,7 +42,7 @@ from fcmfem.scene import parse_scene  # noqa: E402
 
 
 #: Dynamic steps of the cost comparison (the demos' own counts, at most this).
-STEPS = 20
+STEPS = 10
 
 
 def demo_tables(quick: bool) -> dict[str, dict]:
@@ -116,9 +116,13 @@ def main(argv=None) -> int:
             rec = auto_d["model"]["auto"]
             rows.append({"demo": name, "accuracy": args.accuracy, "error": err, "passed": err <= args.accuracy,
                          "chosen": rec["chosen"], "pilot_s": rec["pilot_s"], "full_s": t_full, "auto_s": t_auto,
-                         "speedup": t_full / t_auto, "steps": full_d["timing"].get("steps")})
+                         "speedup": t_full / t_auto, "steps": full_d["timing"].get("steps"),
+                         "full_step_s": full_d["timing"]["solve_s"] / max(1, full_d["timing"]["steps"]),
+                         "auto_step_s": auto_d["timing"]["solve_s"] / max(1, auto_d["timing"]["steps"])})
+            r = rows[-1]
             print(f"{name:20s} error {err:.2e} ({'ok' if err <= args.accuracy else 'FAIL'}), full {t_full:.1f} s, "
-                  f"auto {t_auto:.1f} s (pilot {rec['pilot_s']:.1f} s): {rec['chosen']}", flush=True)
+                  f"auto {t_auto:.1f} s (pilot {rec['pilot_s']:.1f} s), per step {r['full_step_s']:.3g} -> "
+                  f"{r['auto_step_s']:.3g} s: {rec['chosen']}", flush=True)
     data = {"command": "benchmarks/auto_study.py" + (" --quick" if args.quick else ""),
             "machine": f"{platform.node()} ({platform.machine()})", "date": time.strftime("%Y-%m-%d"), "rows": rows}
     if not args.quick:

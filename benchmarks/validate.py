@@ -28,6 +28,7 @@ import argparse
 import json
 import os
 import platform
+import signal
 import subprocess
 import sys
 import tempfile
@@ -208,7 +209,8 @@ def spectral_cost_rows(d: dict) -> list[dict]:
 def auto_rows(d: dict) -> list[dict]:
     return [row(f"model.auto on the {r['demo']} demo: velocity error against the full model", "the full model at "
                 "the reference resolution, separate run", r["error"], 0.0, f"<= {r['accuracy']:g}", r["passed"],
-                f"chose {r['chosen']}; run {r['full_s']:.1f} s -> {r['auto_s']:.1f} s with the pilot") for r in d["rows"]]
+                f"chose {r['chosen']}; {r['full_step_s']:.3g} -> {r['auto_step_s']:.3g} s per step, run "
+                f"{r['full_s']:.1f} -> {r['auto_s']:.1f} s with the pilot") for r in d["rows"]]
 
 
 @dataclass
@@ -253,8 +255,10 @@ STUDIES = [
 def run_tests(python: str, log: Path, pytest_args: list[str]) -> tuple[int, list[dict]]:
     """The suite with the validation log on; returns pytest's exit code and the recorded rows."""
     env = dict(os.environ, **{"FCMFEM_VALIDATION_LOG": str(log)})
+    # a command started in the background (nohup, &) inherits an ignored SIGINT, which would fail the
+    # tests that interrupt a run with Ctrl-C: give the suite the default disposition back
     code = subprocess.run([python, "-m", "pytest", "-q", "-p", "no:cacheprovider", *pytest_args], cwd=ROOT,
-                          env=env).returncode
+                          env=env, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL)).returncode
     rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()] if log.exists() else []
     return code, rows
 
