@@ -15,6 +15,7 @@ from scipy.integrate import solve_ivp
 from fcmfem import dps, dps_kernels, theory
 from fcmfem.particles import CouetteSlab, Particles, PeriodicBox, overlaps, wall_violations
 from fcmfem.placement import random_positions
+from validation import check_close
 
 
 def _drag_rhs(tau, gamma, yc):
@@ -182,7 +183,9 @@ def test_quiescent_decay_is_exp_minus_2t_over_tau():
     ratio = np.asarray(ts["granular_temperature"]) / ts["granular_temperature"][0]
     assert res.state.n_collisions > 500  # many collisions must have happened for this to test anything
     # round-off of ~1e4 collision updates: 1e-10 relative
-    np.testing.assert_allclose(ratio * np.exp(2 * np.asarray(ts["t"]) / tau), 1.0, rtol=1e-10)
+    check_close("DPS, quiescent elastic gas: T/T0 exp(2t/tau_p)", ratio * np.exp(2 * np.asarray(ts["t"]) / tau), 1.0,
+                rtol=1e-10, reference="fig 3-6: T/T0 = exp(-2t/tau_p) (exact for elastic spheres)",
+                tolerance_from="round-off of ~1e4 collision updates")
 
 
 @pytest.mark.parametrize("bidisperse", [False, True])
@@ -351,7 +354,9 @@ def test_collisional_pressure_matches_enskog_carnahan_starling():
     p_coll = np.trace(st["collisional_stress"]) / 3.0
     rho_phi = phi * cfg.particle_density
     # ~16000 collisions (1% noise) and the CS g0 (1% at phi = 0.2): 5%
-    assert p_coll / (rho_phi * T * 4 * phi * g0) == pytest.approx(1.0, rel=0.05)
+    check_close("DPS, elastic gas at phi = 0.2: collisional pressure / rho phi T 4 phi g0", p_coll / (rho_phi * T * 4 * phi * g0),
+                1.0, rtol=0.05, reference="Enskog with Carnahan-Starling g0 (eqs 3-57, 3-61, corrected 3-47)",
+                tolerance_from="~16000 collisions (1% noise) + CS g0 (1% at phi = 0.2)")
     # Enskog collision time tau_c = a sqrt(pi)/(12 phi g0 sqrt(T)), same accuracy
     assert st["collision_time"] == pytest.approx(theory.collision_time(T, phi, a), rel=0.05)
     # the kinetic stress of an equilibrium gas is isotropic, rho_p phi T delta_ij (eq 3-30)
@@ -441,7 +446,9 @@ def test_sheared_ignited_state_against_kinetic_theory():
     res = dps.simulate(box, parts, cfg, steps=int(30.0 / state.dt), sample_every=10, state=state)
     st = res.statistics
     # the docs' 500-sphere study finds 6% at this point; 200 spheres and 20 strain units: 25%
-    assert st["granular_temperature"] == pytest.approx(theory.ignited_temperature(St, phi), rel=0.25)
+    check_close("DPS, sheared St = 5, phi = 0.2, e = 1: granular temperature", st["granular_temperature"],
+                theory.ignited_temperature(St, phi), rtol=0.25, reference="eq 3-35 (ignited state)",
+                tolerance_from="the 500-sphere study finds 6%; 200 spheres and 20 strain units")
     pred = theory.collisional_stress(st["T"], st["volume_fraction"], 1.0, 1.0)
     theta = st["collisional_stress"]
     # eq 3-57 holds to ~5% in the ignited state (docs/dps.md table); ~1e4 collisions add ~2% noise
@@ -462,7 +469,8 @@ def test_dilute_first_encounters_follow_smoluchowski():
     n, phi, St = 500, 0.01, 0.5
     st = dps.sheared_random_suspension(n, phi, St, warmup=2.0, strain=58.0, seed=3).statistics
     expected = 1.0 / theory.shear_collision_time(phi, 1.0)
-    assert abs(st["first_collision_frequency"] / expected - 1) < 0.2, (st["first_collision_frequency"], expected)
+    check_close("DPS, phi = 0.01, St = 0.5: first-encounter frequency", st["first_collision_frequency"], expected,
+                rtol=0.2, reference="Smoluchowski 8 phi gamma / pi", tolerance_from="Poisson error 5.4% of ~350 encounters")
     assert st["repeat_fraction"] > 0.5  # the repeats outnumber the encounters at this St
 
 
@@ -503,7 +511,9 @@ def test_inelastic_dps_decides_the_quartic():
     t_printed = theory.printed_inelastic_temperature(St, phi, e)
     res = dps.sheared_random_suspension(500, phi, St, restitution=e, warmup=30.0, strain=90.0, seed=1)
     T = res.statistics["granular_temperature"]
-    assert abs(T / theory.inelastic_temperature(St, phi, e) - 1) < 0.08, T
+    check_close("DPS, St = 10, phi = 0.2, e = 0.5: granular temperature", T, theory.inelastic_temperature(St, phi, e),
+                rtol=0.08, reference="eq 3-37 as derived from 3-32..3-34",
+                tolerance_from="kinetic theory's own accuracy at phi = 0.2 (3.5% measured) + block error 0.7%")
     assert abs(T / t_printed - 1) > 0.10, (T, t_printed)
 
 

@@ -23,6 +23,7 @@ from scipy.special import erf
 from fcmfem import forcing
 from fcmfem.mobility import ShearFlow, mobility_matrix, solve_mobility
 from fcmfem.spectral import SpectralBackend
+from validation import check_close  # noqa: E402
 
 HASIMOTO = 2.8372974794806  # simple cubic array of point forces (Hasimoto 1959)
 MU = 1.3  # a viscosity other than 1, so that missing factors of mu show
@@ -252,8 +253,10 @@ def test_exponential_grid_convergence():
     print(f"grid {sizes.tolist()}: V errors {err_v}, rate {rate_v:.4f} (predicted {predicted_v:.4f}); "
           f"Omega errors {err_w}, rate {rate_w:.4f} (predicted {predicted_w:.4f})")
     # the exponent holds up to an algebraic prefactor, which shifts a fit over n = 10..16 by ~20%
-    assert rate_v == pytest.approx(predicted_v, rel=0.3)
-    assert rate_w == pytest.approx(predicted_w, rel=0.3)
+    for name, got, want in (("V", rate_v, predicted_v), ("Omega", rate_w, predicted_w)):
+        check_close(f"spectral grid convergence: exponential rate of {name} in n^2", got, want, rtol=0.3,
+                    reference="aliasing error exp(-pi^2 sigma^2 / dx^2) (sigma' for Omega)",
+                    tolerance_from="an algebraic prefactor shifts a fit over n = 10..16 by ~20%")
     # 16 points on 2 pi a (sigma/dx = 1.44) give V to ~5e-8, the analytic value being exact up to
     # the 6-sigma truncation (~1e-8, test below), so the errors measured are the grid's own
     assert err_v[-1] < 1e-6
@@ -287,7 +290,8 @@ def test_isolated_sphere_periodic_correction():
     # at sigma'/dx = 1.5 the grid error is < 1e-12; what is left is the 6-sigma truncation of the
     # envelopes (6e-8 of their mass, measured residuals 2e-8), amplified by the two-parameter fit
     # by ~1/x_min = 16 on c1 and ~1/x_max^3 = 216 on c3
-    assert c1 == pytest.approx(-HASIMOTO, abs=5e-6)
+    check_close("spectral single sphere: periodic drag slope in a/L", c1, -HASIMOTO, atol=5e-6,
+                reference="Hasimoto 1959: -2.8373", tolerance_from="6-sigma truncation 2e-8 amplified ~16x by the fit")
     assert c3 == pytest.approx(4.0, abs=1e-3)
     # and the complete prediction holds at every size to the truncation error
     assert np.abs(v - (1.0 - HASIMOTO * x + 4.0 * x**3)).max() < 1e-7
@@ -367,7 +371,9 @@ def test_rigid_sphere_stresslet_in_shear():
         # components: (3 (1 - lam_off/lam) + 2 (1 - lam_diag/lam)) / 5 = (4 pi/3)(a/L)^3
         lam_off, lam_diag = dipole_self_mobility(length, a)
         iso = (3.0 * (1.0 - lam_off / lam_inf) + 2.0 * (1.0 - lam_diag / lam_inf)) / 5.0
-        assert iso == pytest.approx(4.0 * np.pi / 3.0 / r**3, rel=1e-4)  # grid error 1e-7 of ~1e-3
+        check_close(f"spectral rigid sphere in shear, L = {r:g}a: isotropic stresslet lattice correction", iso,
+                    4.0 * np.pi / 3.0 / r**3, rtol=1e-4, reference="(4 pi/3)(a/L)^3 (k = 0 mode of the dipole)",
+                    tolerance_from="grid error 1e-7 of a ~1e-3 correction")
         # and the rigidity iteration returned S = E / lam_off exactly
         assert s[0, 1] == pytest.approx(0.5 * rate / lam_off, rel=1e-9)
     dev = np.abs(dev)
