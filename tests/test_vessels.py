@@ -118,8 +118,10 @@ def test_sphere_on_the_axis_of_a_sealed_pipe_follows_bohlin(cache, lam):
     check_close(f"pipe: sphere on the axis, mobility at a/R = {lam}", ratio, theory.bohlin_pipe_mobility(lam),
                 rtol=0.02, reference="Bohlin 1960 series", tolerance_from="FCM vs rigid sphere O(lam^3) + mesh O(h^2)")
     assert abs(ratio / theory.haberman_sayre_pipe_mobility(lam) - 1) < 0.02, ratio
-    # on the axis, symmetry leaves no sideways drift and no spin (to the MINRES tolerance)
-    assert np.abs(m.velocity[0, 1:]).max() < 1e-4 * m.velocity[0, 0]
+    # on the axis, symmetry leaves no sideways drift; the unstructured mesh is not symmetric, so
+    # some is left, a discretisation error like the 0.35-0.7% of V itself (gmsh meshes differ
+    # between runs: measured 0.4e-4 to 1.0e-4 of V): bound 1e-3
+    assert np.abs(m.velocity[0, 1:]).max() < 1e-3 * m.velocity[0, 0]
     be.close()
 
 
