@@ -10,7 +10,6 @@ import logging
 import math
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -52,9 +51,9 @@ def write_json_atomic(path: str | os.PathLike, data: dict) -> None:
     """Write JSON next to ``path`` and rename it into place, so readers never see half a file."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = str(path.parent / f".{path.name}.{os.getpid()}.tmp")  # created inside the try: see save_npz_atomic
     try:
-        with os.fdopen(fd, "w") as fh:
+        with open(tmp, "w") as fh:
             json.dump(jsonable(data), fh, indent=1)
             fh.write("\n")
             fh.flush()
@@ -71,8 +70,10 @@ def save_npz_atomic(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> N
     """np.savez to a temporary file, then rename: a checkpoint is either old or new, never torn."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".npz")
-    os.close(fd)
+    # the temporary file is created inside the try (by savez), so that a Ctrl-C or SIGTERM at any
+    # point leaves no temporary file behind (one created before the try could be orphaned by a
+    # signal arriving between its creation and the try)
+    tmp = str(path.parent / f".{path.name}.{os.getpid()}.tmp.npz")
     try:
         np.savez(tmp, **arrays)
         os.chmod(tmp, FILE_MODE)
