@@ -87,13 +87,12 @@ def run(phi: float, n: int, seed: int, dt: float, strain: float, reference: bool
     def mobility(f):
         return backend.solve(st.positions, radii, f, None, want_strain=False).velocity
     st = TrajectoryState(0, 0.0, x.copy(), np.zeros_like(x), np.zeros((0, n, 3)), box.offset)
-    background = model.background
     deepest, diverged = 0.0, False
     every = max(1, int(round(0.05 / dt)))
     try:
         for k in range(int(round(strain / dt))):
             ev = model.evaluate(st.positions, st.stresslet_guess)
-            monitor.step(k, ev.mobility.velocity - background.moments(st.positions).velocity, radii)
+            monitor.step(k, ev.mobility.disturbance_velocity, radii)
             if k % every == 0:
                 monitor.sample(box, st.positions, radii, model.repulsion, 1.0, st.time, mobility,
                                0.0 if reference else REFINE_ABOVE)

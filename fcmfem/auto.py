@@ -118,8 +118,7 @@ def pilot_velocities(scene: Scene, state: Particles, backends: Backends) -> tupl
     t0 = time.perf_counter()
     ev = model.evaluate(state.positions)
     seconds = time.perf_counter() - t0
-    background = model.background.moments(state.positions, state.radii).velocity
-    return ev.mobility.velocity - background, seconds
+    return ev.mobility.disturbance_velocity, seconds
 
 
 def relative_error(v: np.ndarray, ref: np.ndarray) -> float:

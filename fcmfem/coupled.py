@@ -278,6 +278,7 @@ def coupled_lubricated_mobility(
         info={"converged": bool(converged), "rigidity_scheme": "coupled", "lubrication_pairs": len(lp.i),
               "lubrication_mobility_calls": 1,
               "lubrication_residual": float(np.linalg.norm(rx) / max(du_ref, du_floor))},
+        background_velocity=bg.velocity,
     )
     log.debug("coupled rigidity/lubrication: %d pairs, %d iterations, residuals %.2e / %.2e", len(lp.i), its,
               result.residual, result.info["lubrication_residual"])

@@ -378,8 +378,7 @@ def run_fcm_dynamics(scene: Scene, state: Particles, out: Path, resume: bool = F
     warnings = model.backend.warnings(state.positions, state.radii)
     ckpt_path = out / "checkpoint.npz"
     if resume:
-        traj_state, stats, solve_s_before, vstats = _resume(ckpt_path, state, model, traj, vstats)
-        monitor.restore(checkpoint_group(ckpt_path, "stb_"))
+        traj_state, stats, solve_s_before, vstats = _resume(ckpt_path, state, model, traj, vstats, monitor)
         log.info("resuming at step %d of %d", traj_state.step, steps)
     else:
         out.mkdir(parents=True, exist_ok=True)
@@ -424,15 +423,13 @@ def run_fcm_dynamics(scene: Scene, state: Particles, out: Path, resume: bool = F
         return f"t = {traj_state.time:.4g}, {strain}{model.stats_counters['solves']} Stokes solves"
 
     bar = progress(steps, traj_state.step, scene.name, detail) if steps > traj_state.step else None
-    background = model.background  # the imposed flow the stability monitor measures steps against
     frames = FieldFrames(model.backend, out, traj_state.step, model.domain) if scene.output["fields"] else None
     t0 = time.perf_counter()
     ev = None
     try:
         while traj_state.step <= steps:
             ev = model.evaluate(traj_state.positions, traj_state.stresslet_guess)
-            disturbance = ev.mobility.velocity - background.moments(traj_state.positions, model.radii).velocity
-            monitor.step(traj_state.step, disturbance, model.radii)
+            monitor.step(traj_state.step, ev.mobility.disturbance_velocity, model.radii)
             if traj_state.step % every == 0 and traj_state.sampled != traj_state.step:
                 record_overlaps(traj_state, model)
                 add_sample(stats, traj_state.time, traj_state.positions, traj_state.displacement, model, ev)
@@ -470,16 +467,10 @@ def stability_mobility(model: FCMModel, positions: np.ndarray):
     return lambda force: model.backend.solve(positions, model.radii, force, None, want_strain=False).velocity
 
 
-def checkpoint_group(ckpt_path: Path, prefix: str) -> dict[str, np.ndarray]:
-    """The arrays of a checkpoint stored under ``prefix``, without it (empty for older checkpoints)."""
-    with np.load(ckpt_path) as data:
-        return {k[len(prefix):]: data[k] for k in data.files if k.startswith(prefix)}
-
-
 def _resume(ckpt_path: Path, state: Particles, model: FCMModel, traj: TrajectoryWriter | None,
-            vstats: VesselStatistics | None = None):
+            vstats: VesselStatistics | None = None, monitor: StabilityMonitor | None = None):
     """Trajectory state, statistics, solve seconds and vessel statistics of a checkpoint;
-    restores the LE offset."""
+    restores the LE offset and the stability monitor."""
     with np.load(ckpt_path) as data:
         arrays = {k: data[k] for k in data.files}
     traj_state = TrajectoryState.from_arrays({k[4:]: v for k, v in arrays.items() if k.startswith("trj_")})
@@ -496,4 +487,6 @@ def _resume(ckpt_path: Path, state: Particles, model: FCMModel, traj: Trajectory
     if vstats is not None:
         vstats = VesselStatistics.from_arrays({k[4:]: v for k, v in arrays.items() if k.startswith("ves_")},
                                               model.domain, state.radii, vstats.viscosity)
+    if monitor is not None:
+        monitor.restore({k[4:]: v for k, v in arrays.items() if k.startswith("stb_")})
     return traj_state, stats, float(arrays["solve_s"]), vstats

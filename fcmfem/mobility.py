@@ -125,6 +125,8 @@ class MobilityResult:
         residual: final relative residual of the rigidity condition.
         info: ``converged`` (False when the iteration stopped at maxiter above its tolerance)
             and what a wrapper adds (lubrication pairs and calls, the rigidity scheme).
+        background_velocity: (N,3) the imposed flow's filtered velocity at the particles, the
+            part of ``velocity`` the particles do not cause (zeros in a quiescent fluid).
     """
 
     velocity: np.ndarray
@@ -135,6 +137,12 @@ class MobilityResult:
     iterations: int = 0
     residual: float = 0.0
     info: dict = field(default_factory=dict)
+    background_velocity: np.ndarray | None = None
+
+    @property
+    def disturbance_velocity(self) -> np.ndarray:
+        """(N,3) velocity relative to the imposed flow at the particles."""
+        return self.velocity if self.background_velocity is None else self.velocity - self.background_velocity
 
 
 DIPOLE_MODELS = ("none", "torque", "stresslet")
@@ -234,6 +242,7 @@ def solve_mobility(
         iterations=iterations,
         residual=float(residual),
         info={"converged": converged},
+        background_velocity=bg.velocity,
     )
 
 

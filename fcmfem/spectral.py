@@ -128,7 +128,7 @@ def bare_fft_seconds(grid: tuple[int, int, int], workers: int, repeats: int = BA
     return _BARE_FFT_SECONDS[key]
 
 
-_HEAP_KEPT = False
+_HEAP_KEPT: bool | None = None
 #: glibc mallopt parameters: M_TRIM_THRESHOLD, M_MMAP_THRESHOLD.
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
 
@@ -143,15 +143,13 @@ def keep_large_arrays_on_the_heap() -> bool:
     at.  Returns False where there is no glibc.
     """
     global _HEAP_KEPT
-    if not _HEAP_KEPT:
-        _HEAP_KEPT = True
+    if _HEAP_KEPT is None:
         try:
             libc = ctypes.CDLL("libc.so.6")
-            libc.mallopt(_M_MMAP_THRESHOLD, 1 << 30)
-            libc.mallopt(_M_TRIM_THRESHOLD, 1 << 30)
+            _HEAP_KEPT = bool(libc.mallopt(_M_MMAP_THRESHOLD, 1 << 30) and libc.mallopt(_M_TRIM_THRESHOLD, 1 << 30))
         except (OSError, AttributeError):
-            return False
-    return True
+            _HEAP_KEPT = False
+    return _HEAP_KEPT
 
 
 _WARM = False
