@@ -243,14 +243,12 @@ def wall_study(heights) -> list[dict]:
     from fcmfem.fem import FEMBackend
     from fcmfem.mobility import solve_mobility
     from fcmfem.theory import normal_wall_mobility, parallel_wall_mobility
-    from meshes.couette_graded import CouetteMesh, make_couette_mesh
+    from meshes.couette_graded import make_couette_mesh, sphere_near_wall_spec
 
     cell, rows = 64.0, []
     with tempfile.TemporaryDirectory() as tmp:
         for h in heights:
-            centre = (cell / 2, h, cell / 2)
-            # the sphere's cells (0.2a) also fill its gap to the wall
-            spec = CouetteMesh((cell,) * 3, h_bulk=16.0, h_wall=16.0, grading=0.25, points=[centre], h_point=0.2)
+            spec, centre = sphere_near_wall_spec(h, cell)  # its 0.2a cells also fill the gap to the wall
             be = FEMBackend("couette", [cell] * 3, 1.0, mesh=str(make_couette_mesh(Path(tmp) / f"w{h}.msh", spec)),
                             linear="lu")
             res = solve_mobility(be, np.array([centre]), np.ones(1), force=np.array([[1.0, 1.0, 0.0]]),

@@ -127,6 +127,17 @@ def make_couette_mesh(path: str | Path, spec: CouetteMesh) -> Path:
     return path
 
 
+def sphere_near_wall_spec(h: float, cell: float = 64.0, radius: float = 1.0) -> tuple[CouetteMesh, tuple]:
+    """The mesh of a sphere of ``radius`` centred at distance h from the wall y = 0 in a cubic cell
+    of side ``cell``, and its centre: 0.2a cells at the sphere, growing by 0.25 per unit distance,
+    16a in the bulk and on the walls (tests/test_wall_mobility.py, benchmarks/stability_study.py;
+    its P2 error against P3 on a finer mesh is below 0.4%)."""
+    centre = (cell / 2, h * radius, cell / 2)
+    spec = CouetteMesh((cell, cell, cell), h_bulk=16.0 * radius, h_wall=16.0 * radius, grading=0.25,
+                       points=[centre], h_point=0.2 * radius)
+    return spec, centre
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--size", type=float, nargs=3, default=[8.0, 4.0, 8.0])

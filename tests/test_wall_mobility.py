@@ -59,13 +59,11 @@ from fcmfem.fem import FEMBackend  # noqa: E402
 from fcmfem.theory import brenner_drag, normal_wall_mobility as normal_mobility  # noqa: E402
 from fcmfem.theory import parallel_wall_mobility as parallel_mobility  # noqa: E402
 from fcmfem.mobility import solve_mobility  # noqa: E402
-from meshes.couette_graded import CouetteMesh, make_couette_mesh  # noqa: E402
+from meshes.couette_graded import make_couette_mesh, sphere_near_wall_spec  # noqa: E402
 from validation import check_close  # noqa: E402
 
 A = 1.0
 CELL = 64.0 * A
-#: gmsh target sizes: 0.2a at the sphere growing by 0.25 per unit distance, 16a in the bulk
-H_POINT, GRADING, H_BULK = 0.2 * A, 0.25, 16.0 * A
 FCM_MODEL, MESH = 0.01, 0.005
 IMAGES = {"normal": 0.002, "parallel": 0.005}
 
@@ -94,9 +92,7 @@ def wall_sphere(request, tmp_path_factory):
     diagonal (x <-> -x, z <-> -z symmetries), so V_x is the parallel and V_y the normal one.
     """
     h = request.param
-    centre = (CELL / 2, h * A, CELL / 2)
-    spec = CouetteMesh((CELL, CELL, CELL), h_bulk=H_BULK, h_wall=H_BULK, grading=GRADING, points=[centre],
-                       h_point=H_POINT)
+    spec, centre = sphere_near_wall_spec(h, CELL, A)
     path = make_couette_mesh(tmp_path_factory.mktemp("wall") / f"wall_{h:g}.msh", spec)
     be = FEMBackend("couette", [CELL] * 3, 1.0, mesh=str(path), linear="lu")
     res = solve_mobility(be, np.array([centre]), np.array([A]), force=np.array([[1.0, 1.0, 0.0]]),
@@ -125,9 +121,7 @@ def test_the_wall_warning_marks_where_fcm_leaves_the_rigid_sphere(tmp_path, h, w
     study (benchmarks/stability_study.py part 5) finds it 0.4% off Brenner at h = 1.75a and 3.4%
     at 1.5a (31% at 1.2a); the envelope-cut warning (monopole mass beyond the wall > 1e-3, i.e.
     h < 1.74a) falls in between."""
-    centre = (CELL / 2, h * A, CELL / 2)
-    spec = CouetteMesh((CELL, CELL, CELL), h_bulk=H_BULK, h_wall=H_BULK, grading=GRADING, points=[centre],
-                       h_point=H_POINT)
+    spec, centre = sphere_near_wall_spec(h, CELL, A)
     be = FEMBackend("couette", [CELL] * 3, 1.0, mesh=str(make_couette_mesh(tmp_path / "w.msh", spec)), linear="lu")
     res = solve_mobility(be, np.array([centre]), np.array([A]), force=np.array([[0.0, 1.0, 0.0]]),
                          dipole="stresslet", rtol=1e-8)
