@@ -20,10 +20,10 @@ Spreading and filtering loop over particles and over the grid points inside each
 cutoff sphere (``truncation * sigma``), with periodic wrap: cost O(N (cutoff/dx)^3), linear in N.
 The Gaussians are separable, so per particle only 1D exponentials are evaluated; the 3D loop is
 multiplications over contiguous z runs.  Everything that depends on the configuration alone
-(order, windows, 1D factors, row ranges, slab lists: ``spectral_stencils``) is built once per
+(order, windows, 1D factors, row ranges, tile lists: ``spectral_stencils``) is built once per
 configuration and reused by every solve there, which is what the rigidity iteration does
-(``mobility.solve_mobility``: one configuration, tens of solves).  Spreading runs in parallel over
-x slabs, one per thread; filtering in parallel over particles.
+(``mobility.solve_mobility``: one configuration, tens of solves).  Spreading and filtering run in
+parallel over tiles of grid columns small enough to stay in a core's cache.
 
 A sampled Gaussian of width sigma >= ~1.5 dx integrates to 1 to many digits (the trapezoid rule
 on a periodic grid is spectrally accurate: relative error ~ exp(-2 pi^2 sigma^2 / dx^2)), and the
@@ -385,7 +385,7 @@ class SpectralBackend:
         radii = np.broadcast_to(np.asarray(radii, dtype=float), positions.shape[:1])
         if self._stencils is None or not self._stencils.matches(positions, radii):
             self._stencils = build_stencils(positions, radii, self.size, self.grid, self.truncation,
-                                            self.dipole_truncation, self.threads)
+                                            self.dipole_truncation)
             self.stencil_builds += 1
         return self._stencils
 
@@ -393,14 +393,14 @@ class SpectralBackend:
                        use_g: bool = True) -> np.ndarray:
         """Force density of eq 2-9 on the grid, (3,nx,ny,nz), in the reused buffer.
 
-        force (N,3) and gs (N,3,3) = -G / sigma'^2 in the stencils' order.  Runs on
-        ``st.slab_start.size - 1`` threads (one x slab each).
+        force (N,3) and gs (N,3,3) = -G / sigma'^2 in the stencils' order.  The grid's tiles
+        run in parallel on this backend's threads; the result does not depend on their number.
         """
         if st.n == 0 or not (use_f or use_g):
             self._force_grid.fill(0.0)
             return self._force_grid
-        spectral_kernels.spread(st.slab_start, st.slab_particles, st.start, st.count, st.disp, st.mono, st.dip,
-                                st.dipz, st.index, st.rows, st.norm_m, st.norm_d, force, gs, use_f, use_g,
+        spectral_kernels.spread(st.tile_start, st.tile_particles, st.tile_shape, st.count, st.disp, st.mono,
+                                st.dip, st.dipz, st.index, st.rows, st.norm_m, st.norm_d, force, gs, use_f, use_g,
                                 self._force_grid)
         return self._force_grid
 
@@ -409,8 +409,9 @@ class SpectralBackend:
         vel = np.zeros((st.n, 3))
         amom = np.zeros((st.n, 3, 3))
         if st.n:
-            spectral_kernels.filter(st.start, st.count, st.disp, st.mono, st.dip, st.dipz, st.index, st.rows,
-                                    st.norm_m, st.norm_d, float(np.prod(self.spacing)), u, vel, amom)
+            spectral_kernels.filter(st.tile_start, st.tile_particles, st.tile_shape, st.particle_start,
+                                    st.particle_entries, st.count, st.disp, st.mono, st.dip, st.dipz, st.index,
+                                    st.rows, st.norm_m, st.norm_d, float(np.prod(self.spacing)), u, vel, amom)
         omega, strain = velocity_gradient_moments_to(amom / st.env.sigma_dipole[:, None, None] ** 2)
         return Moments(vel, omega, strain if want_strain else None)
 

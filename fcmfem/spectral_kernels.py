@@ -10,10 +10,12 @@ dipole ball (``dipole cutoff <= cutoff``).  The 3D loops of spreading (eq 2-9) a
 (eqs 2-11, 2-13, 2-14) are then multiplications over contiguous z runs of the grid: a run that
 crosses the periodic boundary in z is split in two, so the inner loops never wrap.
 
-``spread`` runs in parallel over x slabs, one per thread: each thread zeroes its slab and adds
-the stencil rows of every particle that reach into it, so no two threads write the same point
-and each point receives its terms in the same (particle) order whatever the thread count.
-``filter`` runs in parallel over particles; ``project`` is the Stokes solve mode by mode.
+``spread`` and ``filter`` run in parallel over tiles of the grid (a few x-y columns with their
+whole z extent, ``tile_lists``): a tile zeroes its points and adds the stencil rows of every
+particle that reaches into it while they stay in the core's cache, so no two threads write the
+same point and each point receives its terms in the same (particle) order whatever the thread
+count; the filter keeps one partial sum per (tile, particle) and adds a particle's in tile
+order.  ``project`` is the Stokes solve mode by mode.
 """
 
 from __future__ import annotations
@@ -99,14 +101,65 @@ def build_stencils(pos, sig_m, sig_d, cut, cut_d, h, shape, start, count, disp, 
 
 
 @numba.njit(cache=True)
-def slab_membership(index_x, count_x, nx, slabs):
-    """(N, slabs) True where particle p's x window reaches slab s = [s nx / slabs, (s+1) nx / slabs)."""
-    n = count_x.shape[0]
-    member = np.zeros((n, slabs), dtype=np.bool_)
+def _tile_of(index, p, a, b, tx, ty, nty):
+    """Tile of row (a, b) of particle p's window: tiles of tx x ty grid columns, row-major."""
+    return (index[0, p, a] // tx) * nty + index[1, p, b] // ty
+
+
+@numba.njit(cache=True)
+def tile_lists(index, count, rows, nx, ny, tx, ty):
+    """CSR lists of the particles with a non-empty stencil row in each tile of tx x ty columns.
+
+    Returns tile_start (T+1,) and tile_particles (E,): the particles of tile t are
+    tile_particles[tile_start[t]:tile_start[t+1]], in increasing (kernel) order.  Also
+    particle_start (N+1,) and particle_entries (E,): the entries q (positions in tile_particles)
+    of particle p, in increasing tile order, which fix the order the filter adds a particle's
+    per-tile sums in.
+    """
+    nty = (ny + ty - 1) // ty
+    ntiles = ((nx + tx - 1) // tx) * nty
+    n = count.shape[0]
+    per_tile = np.zeros(ntiles, np.int64)
+    mark = np.full(ntiles, -1, np.int64)
     for p in range(n):
-        for a in range(count_x[p]):
-            member[p, index_x[p, a] * slabs // nx] = True
-    return member
+        for a in range(count[p, 0]):
+            for b in range(count[p, 1]):
+                if rows[p, a, b, ROW_K1] > rows[p, a, b, ROW_K0]:
+                    t = _tile_of(index, p, a, b, tx, ty, nty)
+                    if mark[t] != p:
+                        mark[t] = p
+                        per_tile[t] += 1
+    tile_start = np.zeros(ntiles + 1, np.int64)
+    for t in range(ntiles):
+        tile_start[t + 1] = tile_start[t] + per_tile[t]
+    fill = tile_start[:-1].copy()
+    tile_particles = np.zeros(tile_start[-1], np.int64)
+    entry_tile = np.zeros(tile_start[-1], np.int64)
+    mark[:] = -1
+    for p in range(n):
+        for a in range(count[p, 0]):
+            for b in range(count[p, 1]):
+                if rows[p, a, b, ROW_K1] > rows[p, a, b, ROW_K0]:
+                    t = _tile_of(index, p, a, b, tx, ty, nty)
+                    if mark[t] != p:
+                        mark[t] = p
+                        tile_particles[fill[t]] = p
+                        entry_tile[fill[t]] = t
+                        fill[t] += 1
+    # entries of each particle: a stable counting sort of the entries by particle
+    per_particle = np.zeros(n, np.int64)
+    for q in range(tile_particles.size):
+        per_particle[tile_particles[q]] += 1
+    particle_start = np.zeros(n + 1, np.int64)
+    for p in range(n):
+        particle_start[p + 1] = particle_start[p] + per_particle[p]
+    slot = particle_start[:-1].copy()
+    particle_entries = np.zeros(tile_particles.size, np.int64)
+    for q in range(tile_particles.size):  # q runs through the tiles in order
+        p = tile_particles[q]
+        particle_entries[slot[p]] = q
+        slot[p] += 1
+    return tile_start, tile_particles, particle_start, particle_entries
 
 
 # ----------------------------------------------------------------------------------------------
@@ -121,72 +174,6 @@ def first_run(iz0, c0, c1, nz):
     if s >= nz:
         s -= nz
     return s, min(c1 - c0, nz - s)
-
-
-@numba.njit(cache=True, fastmath=True)
-def add_both(fx, fy, fz, e1, e2, e3, a0, a1, a2, b0, b1, b2, c0, c1, c2):
-    """f += a e1 + b e2 + c e3 along one contiguous run (a, b, c one constant per component)."""
-    for t in range(fx.size):
-        u, v, w = e1[t], e2[t], e3[t]
-        fx[t] += a0 * u + b0 * v + c0 * w
-        fy[t] += a1 * u + b1 * v + c1 * w
-        fz[t] += a2 * u + b2 * v + c2 * w
-
-
-@numba.njit(cache=True, fastmath=True)
-def add_dipole(fx, fy, fz, e2, e3, b0, b1, b2, c0, c1, c2):
-    """f += b e2 + c e3 along one contiguous run (the dipole terms alone)."""
-    for t in range(fx.size):
-        v, w = e2[t], e3[t]
-        fx[t] += b0 * v + c0 * w
-        fy[t] += b1 * v + c1 * w
-        fz[t] += b2 * v + c2 * w
-
-
-@numba.njit(cache=True, fastmath=True)
-def add_monopole(fx, fy, fz, e1, a0, a1, a2):
-    """f += a e1 along one contiguous run (the monopole term alone)."""
-    for t in range(fx.size):
-        u = e1[t]
-        fx[t] += a0 * u
-        fy[t] += a1 * u
-        fz[t] += a2 * u
-
-
-@numba.njit(cache=True)
-def spread_monopole_row(f, i, j, iz0, k0, k1, ezm, a0, a1, a2):
-    """Monopole term on window positions [k0, k1) of row (i, j), split at the periodic wrap in z."""
-    if k1 <= k0:
-        return
-    s, m = first_run(iz0, k0, k1, f.shape[3])
-    h = k0 + m
-    add_monopole(f[0, i, j, s:s + m], f[1, i, j, s:s + m], f[2, i, j, s:s + m], ezm[k0:h], a0, a1, a2)
-    if h < k1:
-        r = k1 - h
-        add_monopole(f[0, i, j, :r], f[1, i, j, :r], f[2, i, j, :r], ezm[h:k1], a0, a1, a2)
-
-
-@numba.njit(cache=True)
-def dipole_run(f, i, j, g, lo, hi, ezm, ezd, ezz, a0, a1, a2, b0, b1, b2, c0, c1, c2, with_monopole):
-    """Dipole (and monopole) terms on window positions [lo, hi), contiguous from grid index g."""
-    g1 = g + hi - lo
-    if with_monopole:
-        add_both(f[0, i, j, g:g1], f[1, i, j, g:g1], f[2, i, j, g:g1], ezm[lo:hi], ezd[lo:hi], ezz[lo:hi],
-                 a0, a1, a2, b0, b1, b2, c0, c1, c2)
-    else:
-        add_dipole(f[0, i, j, g:g1], f[1, i, j, g:g1], f[2, i, j, g:g1], ezd[lo:hi], ezz[lo:hi], b0, b1, b2, c0, c1, c2)
-
-
-@numba.njit(cache=True)
-def spread_dipole_row(f, i, j, iz0, k0, k1, ezm, ezd, ezz, a0, a1, a2, b0, b1, b2, c0, c1, c2, with_monopole):
-    """Dipole terms (and the monopole's, ``with_monopole``) on positions [k0, k1) of row (i, j)."""
-    if k1 <= k0:
-        return
-    s, m = first_run(iz0, k0, k1, f.shape[3])
-    h = k0 + m
-    dipole_run(f, i, j, s, k0, h, ezm, ezd, ezz, a0, a1, a2, b0, b1, b2, c0, c1, c2, with_monopole)
-    if h < k1:
-        dipole_run(f, i, j, 0, h, k1, ezm, ezd, ezz, a0, a1, a2, b0, b1, b2, c0, c1, c2, with_monopole)
 
 
 @numba.njit(cache=True)
@@ -244,24 +231,86 @@ def filter_row(u, i, j, iz0, c0, c1, e1, e2, e3, both):
 # ----------------------------------------------------------------------------------------------
 
 
+@numba.njit(cache=True, fastmath=True, inline="always")
+def _add_monopole_at(f, i, j, g, lo, hi, ezm, a0, a1, a2):
+    """f[:, i, j, g + t] += a ezm[lo + t], t < hi - lo (indexed in place: views per row cost more)."""
+    for t in range(hi - lo):
+        u = ezm[lo + t]
+        f[0, i, j, g + t] += a0 * u
+        f[1, i, j, g + t] += a1 * u
+        f[2, i, j, g + t] += a2 * u
+
+
+@numba.njit(cache=True, fastmath=True, inline="always")
+def _add_both_at(f, i, j, g, lo, hi, ezm, ezd, ezz, a0, a1, a2, b0, b1, b2, c0, c1, c2):
+    """f[:, i, j, g + t] += a ezm + b ezd + c ezz at lo + t, t < hi - lo."""
+    for t in range(hi - lo):
+        u, v, w = ezm[lo + t], ezd[lo + t], ezz[lo + t]
+        f[0, i, j, g + t] += a0 * u + b0 * v + c0 * w
+        f[1, i, j, g + t] += a1 * u + b1 * v + c1 * w
+        f[2, i, j, g + t] += a2 * u + b2 * v + c2 * w
+
+
+@numba.njit(cache=True, fastmath=True, inline="always")
+def _add_dipole_at(f, i, j, g, lo, hi, ezd, ezz, b0, b1, b2, c0, c1, c2):
+    """f[:, i, j, g + t] += b ezd + c ezz at lo + t, t < hi - lo (the dipole terms alone)."""
+    for t in range(hi - lo):
+        v, w = ezd[lo + t], ezz[lo + t]
+        f[0, i, j, g + t] += b0 * v + c0 * w
+        f[1, i, j, g + t] += b1 * v + c1 * w
+        f[2, i, j, g + t] += b2 * v + c2 * w
+
+
+#: Terms a z range of ``_spread_run`` adds.
+MONOPOLE, BOTH, DIPOLE = 0, 1, 2
+
+
+@numba.njit(cache=True)
+def _spread_run(f, i, j, iz0, lo, hi, ezm, ezd, ezz, a0, a1, a2, b0, b1, b2, c0, c1, c2, terms):
+    """One z range [lo, hi) of window positions of row (i, j), split at the periodic wrap in z.
+
+    terms: MONOPOLE (a ezm), BOTH (a ezm + b ezd + c ezz) or DIPOLE (b ezd + c ezz).
+    """
+    if hi <= lo:
+        return
+    nz = f.shape[3]
+    wrap = max(lo, min(hi, nz - iz0))  # first window position past the wrap
+    for part in range(2):
+        l2, h2 = (lo, wrap) if part == 0 else (wrap, hi)
+        if h2 <= l2:
+            continue
+        g = iz0 + l2 - (nz if part == 1 else 0)
+        if terms == BOTH:
+            _add_both_at(f, i, j, g, l2, h2, ezm, ezd, ezz, a0, a1, a2, b0, b1, b2, c0, c1, c2)
+        elif terms == DIPOLE:
+            _add_dipole_at(f, i, j, g, l2, h2, ezd, ezz, b0, b1, b2, c0, c1, c2)
+        else:
+            _add_monopole_at(f, i, j, g, l2, h2, ezm, a0, a1, a2)
+
+
 @numba.njit(cache=True, parallel=True)
-def spread(slab_start, slab_particles, start, count, disp, mono, dip, dipz, index, rows, norm_m, norm_d,
+def spread(tile_start, tile_particles, tile_shape, count, disp, mono, dip, dipz, index, rows, norm_m, norm_d,
            force, gs, use_f, use_g, f):
     """f (3,nx,ny,nz) = sum_p F_p Delta_p + G_p . grad Delta'_p (eq 2-9), zeroed first.
 
     gs (N,3,3) = -G / sigma'^2, so that G_ij d_j Delta' = gs_ij (x_j - Y_j) Delta'; norm_m, norm_d
     (N,) the Gaussians' normalisations.  Along a z-row the density is A ezm + B ezd + C ezd dz
     with row constants A (monopole, inside the cutoff), B, C (dipole, inside the dipole ball).
-    Slab s (x indices [s nx / S, (s+1) nx / S), S = slab_start.size - 1) is written by one
-    thread from its particles slab_particles[slab_start[s]:slab_start[s+1]].
+
+    The grid is cut into tiles of tile_shape = (tx, ty) full z columns (``tile_lists``); a tile
+    is small enough to stay in a core's cache while every particle reaching it adds its rows,
+    and tiles run in parallel.  Each point belongs to one tile and receives its terms in the
+    particles' order: the result does not depend on the thread count.
     """
-    nx = f.shape[1]
-    slabs = slab_start.size - 1
-    for s in numba.prange(slabs):
-        x0, x1 = s * nx // slabs, (s + 1) * nx // slabs
-        f[:, x0:x1] = 0.0
-        for q in range(slab_start[s], slab_start[s + 1]):
-            p = slab_particles[q]
+    nx, ny = f.shape[1], f.shape[2]
+    tx, ty = tile_shape
+    nty = (ny + ty - 1) // ty
+    for tile in numba.prange(tile_start.size - 1):
+        x0, y0 = (tile // nty) * tx, (tile % nty) * ty
+        x1, y1 = min(x0 + tx, nx), min(y0 + ty, ny)
+        f[:, x0:x1, y0:y1, :] = 0.0
+        for q in range(tile_start[tile], tile_start[tile + 1]):
+            p = tile_particles[q]
             cm = norm_m[p] if use_f else 0.0
             cd = norm_d[p] if use_g else 0.0
             ezm, ezd, ezz = mono[2, p], dip[2, p], dipz[p]
@@ -272,10 +321,12 @@ def spread(slab_start, slab_particles, start, count, disp, mono, dip, dipz, inde
                     continue
                 dx = disp[0, p, ia]
                 for ib in range(count[p, 1]):
-                    k0, k1, d0, d1 = row_ranges(rows, p, ia, ib)
-                    if k1 <= k0:
-                        continue
                     j = index[1, p, ib]
+                    if j < y0 or j >= y1:
+                        continue
+                    k0, k1, d0, d1 = row_ranges(rows, p, ia, ib)
+                    if k1 <= k0 or (d1 <= d0 and not use_f):
+                        continue
                     dy = disp[1, p, ib]
                     gm = cm * mono[0, p, ia] * mono[1, p, ib]
                     gd = cd * dip[0, p, ia] * dip[1, p, ib]
@@ -285,16 +336,25 @@ def spread(slab_start, slab_particles, start, count, disp, mono, dip, dipz, inde
                         b1 = (gs[p, 1, 0] * dx + gs[p, 1, 1] * dy) * gd
                         b2 = (gs[p, 2, 0] * dx + gs[p, 2, 1] * dy) * gd
                         c0, c1, c2 = gs[p, 0, 2] * gd, gs[p, 1, 2] * gd, gs[p, 2, 2] * gd
-                        spread_dipole_row(f, i, j, iz0, d0, d1, ezm, ezd, ezz, a0, a1, a2, b0, b1, b2, c0, c1, c2, use_f)
+                        _spread_run(f, i, j, iz0, d0, d1, ezm, ezd, ezz, a0, a1, a2, b0, b1, b2, c0, c1, c2,
+                                    BOTH if use_f else DIPOLE)
                         if use_f:
-                            spread_monopole_row(f, i, j, iz0, k0, d0, ezm, a0, a1, a2)
-                            spread_monopole_row(f, i, j, iz0, d1, k1, ezm, a0, a1, a2)
+                            _spread_run(f, i, j, iz0, k0, d0, ezm, ezd, ezz, a0, a1, a2, b0, b1, b2, c0, c1, c2,
+                                        MONOPOLE)
+                            _spread_run(f, i, j, iz0, d1, k1, ezm, ezd, ezz, a0, a1, a2, b0, b1, b2, c0, c1, c2,
+                                        MONOPOLE)
                     else:
-                        spread_monopole_row(f, i, j, iz0, k0, k1, ezm, a0, a1, a2)
+                        _spread_run(f, i, j, iz0, k0, k1, ezm, ezd, ezz, a0, a1, a2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                                    MONOPOLE)
+
+
+#: Partial sums a tile keeps per particle: V (3), then A (3x3, row-major).
+FILTER_SUMS = 12
 
 
 @numba.njit(cache=True, parallel=True)
-def filter(start, count, disp, mono, dip, dipz, index, rows, norm_m, norm_d, weight, u, vel, amom):
+def filter(tile_start, tile_particles, tile_shape, particle_start, particle_entries, count, disp, mono, dip,
+           dipz, index, rows, norm_m, norm_d, weight, u, vel, amom):
     """Filtered moments of the grid velocity u (3,nx,ny,nz), the adjoint of ``spread``.
 
     vel (N,3) gets V = sum_q w u Delta (inside the cutoff); amom (N,3,3) gets
@@ -302,47 +362,69 @@ def filter(start, count, disp, mono, dip, dipz, index, rows, norm_m, norm_d, wei
     D_ij = int du_i/dx_j Delta' = A_ij / sigma'^2 (forcing.filter_points, by parts).  Along a
     z-row the sums over the z profiles are formed first, then weighted by the row's in-plane
     factors.  weight: the quadrature weight dx dy dz.
+
+    Tiles run in parallel as in ``spread``, each summing the rows of its particles into one
+    entry per (tile, particle); the entries of a particle are then added in tile order, so the
+    result does not depend on the thread count either.
     """
-    for p in numba.prange(count.shape[0]):
-        cm = weight * norm_m[p]
-        cd = weight * norm_d[p]
-        ezm, ezd, ezz = mono[2, p], dip[2, p], dipz[p]
-        iz0 = index[2, p, 0]
-        v0 = v1 = v2 = 0.0
-        a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
-        for ia in range(count[p, 0]):
-            i = index[0, p, ia]
-            for ib in range(count[p, 1]):
-                k0, k1, d0, d1 = row_ranges(rows, p, ia, ib)
-                if k1 <= k0:
+    nx, ny = u.shape[1], u.shape[2]
+    tx, ty = tile_shape
+    nty = (ny + ty - 1) // ty
+    part = np.zeros((tile_particles.size, FILTER_SUMS))
+    for tile in numba.prange(tile_start.size - 1):
+        x0, y0 = (tile // nty) * tx, (tile % nty) * ty
+        x1, y1 = min(x0 + tx, nx), min(y0 + ty, ny)
+        for q in range(tile_start[tile], tile_start[tile + 1]):
+            p = tile_particles[q]
+            cm = weight * norm_m[p]
+            cd = weight * norm_d[p]
+            ezm, ezd, ezz = mono[2, p], dip[2, p], dipz[p]
+            iz0 = index[2, p, 0]
+            v0 = v1 = v2 = 0.0
+            a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
+            for ia in range(count[p, 0]):
+                i = index[0, p, ia]
+                if i < x0 or i >= x1:
                     continue
-                j = index[1, p, ib]
-                m0, m1, m2, s0, s1, s2, z0, z1, z2 = filter_row(u, i, j, iz0, d0, d1, ezm, ezd, ezz, True)
-                if k0 < d0:
-                    n0, n1, n2 = filter_row(u, i, j, iz0, k0, d0, ezm, ezd, ezz, False)[:3]
-                    m0, m1, m2 = m0 + n0, m1 + n1, m2 + n2
-                if d1 < k1:
-                    n0, n1, n2 = filter_row(u, i, j, iz0, d1, k1, ezm, ezd, ezz, False)[:3]
-                    m0, m1, m2 = m0 + n0, m1 + n1, m2 + n2
-                gm = cm * mono[0, p, ia] * mono[1, p, ib]
-                gd = cd * dip[0, p, ia] * dip[1, p, ib]
-                gx, gy = gd * disp[0, p, ia], gd * disp[1, p, ib]
-                v0 += gm * m0
-                v1 += gm * m1
-                v2 += gm * m2
-                a00 += gx * s0
-                a01 += gy * s0
-                a02 += gd * z0
-                a10 += gx * s1
-                a11 += gy * s1
-                a12 += gd * z1
-                a20 += gx * s2
-                a21 += gy * s2
-                a22 += gd * z2
-        vel[p, 0], vel[p, 1], vel[p, 2] = v0, v1, v2
-        amom[p, 0, 0], amom[p, 0, 1], amom[p, 0, 2] = a00, a01, a02
-        amom[p, 1, 0], amom[p, 1, 1], amom[p, 1, 2] = a10, a11, a12
-        amom[p, 2, 0], amom[p, 2, 1], amom[p, 2, 2] = a20, a21, a22
+                for ib in range(count[p, 1]):
+                    j = index[1, p, ib]
+                    if j < y0 or j >= y1:
+                        continue
+                    k0, k1, d0, d1 = row_ranges(rows, p, ia, ib)
+                    if k1 <= k0:
+                        continue
+                    m0, m1, m2, s0, s1, s2, z0, z1, z2 = filter_row(u, i, j, iz0, d0, d1, ezm, ezd, ezz, True)
+                    if k0 < d0:
+                        n0, n1, n2 = filter_row(u, i, j, iz0, k0, d0, ezm, ezd, ezz, False)[:3]
+                        m0, m1, m2 = m0 + n0, m1 + n1, m2 + n2
+                    if d1 < k1:
+                        n0, n1, n2 = filter_row(u, i, j, iz0, d1, k1, ezm, ezd, ezz, False)[:3]
+                        m0, m1, m2 = m0 + n0, m1 + n1, m2 + n2
+                    gm = cm * mono[0, p, ia] * mono[1, p, ib]
+                    gd = cd * dip[0, p, ia] * dip[1, p, ib]
+                    gx, gy = gd * disp[0, p, ia], gd * disp[1, p, ib]
+                    v0 += gm * m0
+                    v1 += gm * m1
+                    v2 += gm * m2
+                    a00 += gx * s0
+                    a01 += gy * s0
+                    a02 += gd * z0
+                    a10 += gx * s1
+                    a11 += gy * s1
+                    a12 += gd * z1
+                    a20 += gx * s2
+                    a21 += gy * s2
+                    a22 += gd * z2
+            e = part[q]
+            e[0], e[1], e[2] = v0, v1, v2
+            e[3], e[4], e[5], e[6], e[7], e[8], e[9], e[10], e[11] = a00, a01, a02, a10, a11, a12, a20, a21, a22
+    for p in numba.prange(count.shape[0]):
+        acc = np.zeros(FILTER_SUMS)
+        for r in range(particle_start[p], particle_start[p + 1]):
+            acc += part[particle_entries[r]]
+        vel[p, 0], vel[p, 1], vel[p, 2] = acc[0], acc[1], acc[2]
+        for c in range(3):
+            amom[p, c, 0], amom[p, c, 1], amom[p, c, 2] = acc[3 + 3 * c], acc[4 + 3 * c], acc[5 + 3 * c]
 
 
 # ----------------------------------------------------------------------------------------------

@@ -5,7 +5,7 @@ with different stresslets.  Everything that depends on the positions and radii o
 here once: the particles' space-filling-curve order, their envelopes, the per-axis windows,
 displacements and 1D Gaussian factors of both widths, the z range of every stencil row inside
 the truncation sphere and inside the dipole ball, the normalisations, and the particle lists of
-the x slabs that the threads of the spreading own (``spectral_kernels``).  ``Stencils.matches``
+the grid tiles that spreading and filtering work through (``spectral_kernels``).  ``Stencils.matches``
 is the cheap check that the positions have not changed.
 
 The sphere of the monopole is ``truncation * sigma`` (eq 2-6 truncated, as ``forcing`` defines
@@ -24,6 +24,11 @@ from .forcing import Envelopes
 
 #: Width of the Morton-curve cells in grid points (particles within a cell stay together).
 MORTON_CELL_POINTS = 4
+#: Bytes of the force grid one tile holds (3 components, tx x ty columns of nz points): about
+#: half a core's L2 cache here, so a tile stays cached while its particles add their rows.
+TILE_BYTES = 1 << 20
+#: The most columns a tile has along x and along y.
+MAX_TILE_COLUMNS = 16
 
 
 @dataclass
@@ -41,7 +46,9 @@ class Stencils:
         dipz: (N,M) dip * disp along z; index: (3,N,M) wrapped grid indices.
         rows: (N,M,M,4) z ranges of each row in the cutoff and the dipole ball (``ROW_*``).
         norm_m, norm_d: (N,) (2 pi sigma^2)^-3/2 and (2 pi sigma'^2)^-3/2.
-        slab_start, slab_particles: CSR lists of the particles reaching each x slab.
+        tile_shape: (tx, ty) grid columns per tile; tile_start, tile_particles: CSR lists of the
+            particles reaching each tile; particle_start, particle_entries: each particle's
+            entries in tile_particles, in tile order (``spectral_kernels.tile_lists``).
     """
 
     positions: np.ndarray
@@ -61,8 +68,11 @@ class Stencils:
     rows: np.ndarray
     norm_m: np.ndarray
     norm_d: np.ndarray
-    slab_start: np.ndarray
-    slab_particles: np.ndarray
+    tile_shape: tuple[int, int]
+    tile_start: np.ndarray
+    tile_particles: np.ndarray
+    particle_start: np.ndarray
+    particle_entries: np.ndarray
 
     @property
     def n(self) -> int:
@@ -94,6 +104,13 @@ def morton_order(pos: np.ndarray, cell: np.ndarray) -> np.ndarray:
     return np.argsort(key, kind="stable")
 
 
+def tile_shape(grid: tuple[int, int, int]) -> tuple[int, int]:
+    """Columns (tx, ty) of a tile: square, at most MAX_TILE_COLUMNS, holding about TILE_BYTES."""
+    side = int(math.sqrt(TILE_BYTES / (3 * 8 * grid[2])))
+    side = max(1, min(MAX_TILE_COLUMNS, side))
+    return min(side, grid[0]), min(side, grid[1])
+
+
 def build_stencils(
     positions: np.ndarray,
     radii: np.ndarray,
@@ -101,13 +118,11 @@ def build_stencils(
     grid: tuple[int, int, int],
     truncation: float,
     dipole_truncation: float | None,
-    slabs: int,
 ) -> Stencils:
     """Stencils of particles at positions (N,3) with radii (N,) on a grid of a periodic box.
 
     dipole_truncation: the dipole ball in units of sigma' (None: the monopole's cutoff
-    ``truncation * sigma``; never larger than it).  slabs: x slabs of the parallel spreading
-    (one per thread).
+    ``truncation * sigma``; never larger than it).
     """
     positions = np.array(positions, dtype=float).reshape(-1, 3)
     radii = np.array(np.broadcast_to(np.asarray(radii, dtype=float), positions.shape[:1]))
@@ -131,13 +146,13 @@ def build_stencils(
     if n:
         spectral_kernels.build_stencils(pos, env.sigma, env.sigma_dipole, env.cutoff, np.ascontiguousarray(cut_d), h,
                                         tuple(grid), start, count, disp, mono, dip, dipz, index, rows)
-    member = spectral_kernels.slab_membership(index[0], count[:, 0], grid[0], slabs)
-    lists = [np.flatnonzero(member[:, s]) for s in range(slabs)]
-    slab_start = np.concatenate([[0], np.cumsum([len(x) for x in lists])]).astype(np.int64)
-    slab_particles = np.concatenate(lists).astype(np.int64) if lists else np.zeros(0, np.int64)
+    tiles = tile_shape(tuple(grid))
+    tile_start, tile_particles, particle_start, particle_entries = spectral_kernels.tile_lists(
+        index, count, rows, grid[0], grid[1], tiles[0], tiles[1])
     return Stencils(
         positions=positions, radii=radii, order=order, inverse=inverse, pos=pos, env=env,
         dipole_cutoff=np.asarray(cut_d), start=start, count=count, disp=disp, mono=mono, dip=dip, dipz=dipz,
         index=index, rows=rows, norm_m=(2.0 * np.pi * env.sigma**2) ** -1.5,
-        norm_d=(2.0 * np.pi * env.sigma_dipole**2) ** -1.5, slab_start=slab_start, slab_particles=slab_particles,
+        norm_d=(2.0 * np.pi * env.sigma_dipole**2) ** -1.5, tile_shape=tiles, tile_start=tile_start,
+        tile_particles=tile_particles, particle_start=particle_start, particle_entries=particle_entries,
     )

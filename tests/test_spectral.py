@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from scipy.special import erf
 
-from fcmfem import forcing
+from fcmfem import forcing, spectral_kernels
 from fcmfem.mobility import ShearFlow, mobility_matrix, solve_mobility
 from fcmfem.spectral import SpectralBackend
 from validation import check_close  # noqa: E402
@@ -106,7 +106,7 @@ def test_kernels_equal_forcing_definition(workers, small_box, dipole_truncation)
     """The grid kernels are forcing.spread / filter_points summed over the grid points of each ball.
 
     small_box: the cutoff (6 sigma = 3.7) exceeds half the box; the stencil is the minimum image.
-    workers = 2: the spreading runs on two x slabs.  dipole_truncation: the dipole terms are cut on
+    workers = 2: the tiles run on two threads.  dipole_truncation: the dipole terms are cut on
     their own ball (dipole_truncation * sigma') and the monopole on 6 sigma.
     """
     rng = np.random.default_rng(3)
@@ -121,7 +121,9 @@ def test_kernels_equal_forcing_definition(workers, small_box, dipole_truncation)
     force = rng.normal(size=(n, 3))
     dipole = rng.normal(size=(n, 3, 3))
     gs = -dipole / env.sigma_dipole[:, None, None] ** 2
-    assert st.slab_start.size - 1 == min(workers, numba.config.NUMBA_NUM_THREADS)
+    # every stencil row lies in exactly one tile, and each particle's entries are its tiles
+    assert st.particle_start[-1] == st.tile_particles.size == st.particle_entries.size
+    assert np.array_equal(np.sort(st.particle_entries), np.arange(st.tile_particles.size))
     cut_d = env.cutoff if dipole_truncation is None else dipole_truncation * env.sigma_dipole
     if dipole_truncation is not None:
         assert st.dipole_points() < st.points()
@@ -151,11 +153,40 @@ def test_kernels_equal_forcing_definition(workers, small_box, dipole_truncation)
     assert np.abs(no_strain.angular_velocity - want.angular_velocity).max() <= 1e-13 * np.abs(want.angular_velocity).max()
 
 
+def test_solve_does_not_depend_on_the_thread_count():
+    """One and two threads give bitwise the same grid and moments.
+
+    Each grid point belongs to one tile and receives its terms in the particles' order; each
+    particle's per-tile filter sums are added in tile order.  Tiles of 4 x 4 columns here (a
+    grid of 32 x 28 x 24), so that a particle spans several and both threads get work.
+    """
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("needs two numba threads")
+    rng = np.random.default_rng(21)
+    size = np.array([16.0, 14.0, 12.0])
+    n = 30
+    pos, radii = rng.uniform(0, 1, (n, 3)) * size, rng.choice([0.8, 1.0], n)
+    force, dipole = rng.normal(size=(n, 3)), rng.normal(size=(n, 3, 3))
+    out = []
+    for workers in (1, 2):
+        be = SpectralBackend(size, MU, (32, 28, 24), workers=workers, time_fft=False)
+        st = be.stencils_for(pos, radii)
+        st.tile_shape = (4, 4)
+        st.tile_start, st.tile_particles, st.particle_start, st.particle_entries = spectral_kernels.tile_lists(
+            st.index, st.count, st.rows, 32, 28, 4, 4)
+        m = be.solve(pos, radii, force, dipole)
+        out.append((be.force_density.copy(), m))
+    (g1, m1), (g2, m2) = out
+    assert np.array_equal(g1, g2)
+    for a, b in ((m1.velocity, m2.velocity), (m1.angular_velocity, m2.angular_velocity), (m1.strain, m2.strain)):
+        assert np.array_equal(a, b)
+
+
 def test_cached_stencils_equal_fresh_ones():
     """Solves reuse the stencils of an unchanged configuration and rebuild them when it moves.
 
     A cached solve, a solve after the particles moved and came back, and a new backend's solve
-    do the same sums in the same order: equal to round-off (the slabs fix the order of the sums
+    do the same sums in the same order: equal to round-off (the tiles fix the order of the sums
     at each grid point, so they are in fact bitwise equal).
     """
     rng = np.random.default_rng(12)
