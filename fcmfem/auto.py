@@ -14,8 +14,12 @@ its run:
 2. the dipole levels below the scene's ("none" < "torque" < "stresslet"), at the reference
    resolution, from the cheapest up: the first whose error passes is kept;
 3. with it, coarser resolutions from the cheapest up (spectral: sigma/dx = 0.8, 1.0, 1.2 and
-   truncations 4, 5, 6; structured FE boxes: 1/2 and 3/4 of the scene's cells), with the
-   rigidity tolerance eps/10 (the residual strain r moves a velocity by about r of itself).
+   truncations 4, 5, 6; structured FE boxes: 1/2 and 3/4 of the scene's cells; pipes and
+   annuli: 1.5 and 2 times the scene's cell sizes; every FE mesh, the scene's own included,
+   with the Krylov tolerance of the fieldsplit solver loosened to eps/100; where that fails by
+   less than a factor 10, again with both it and the rigidity tolerance ten times tighter), with the rigidity
+   tolerance eps/10 (the residual strain r moves a velocity by about r of itself).  A user's
+   own gmsh mesh is never coarsened.
 
 A candidate's error is the largest particle velocity error against the reference, over the RMS
 reference velocity without the imposed flow (the part the FCM computes), and it passes at
@@ -39,6 +43,7 @@ from .fcm_run import build_model
 from .forcing import monopole_sigma
 from .particles import Particles
 from .scene import Scene
+from .scene_domains import mesh_sizes
 
 log = logging.getLogger(__name__)
 
@@ -55,6 +60,14 @@ REFERENCE_TRUNCATION = 6.0
 REFERENCE_RIGIDITY_RTOL = 1e-6
 #: Structured FE candidates: fractions of the scene's cells per axis.
 FEM_CELL_FRACTIONS = (0.5, 0.75)
+#: Pipe and annulus candidates: the scene's cell sizes (bulk and wall) times these.
+FEM_MESH_SIZE_FACTORS = (2.0, 1.5)
+#: Krylov tolerance of the FE candidates' fieldsplit solves, as a fraction of model.accuracy
+#: (the scene's own tolerance, 1e-8 by default, is far below any accuracy a run asks for; the
+#: pilot measures what a looser one costs in the particles' velocities).
+FEM_RTOL_SHARE = 1e-2
+#: A candidate failing by less than this factor gets its tighter-tolerance variant (x 1/10).
+RESCUE_FACTOR = 10.0
 
 
 @dataclasses.dataclass
@@ -66,6 +79,9 @@ class Trial:
     solver: dict
     error: float | None = None
     seconds: float | None = None
+    #: the same candidate with a tighter solver tolerance, tried when this one fails by less
+    #: than a factor RESCUE_FACTOR (its error is then mostly the tolerance's, which is linear in it)
+    tighter: "Trial | None" = None
 
     def record(self) -> dict:
         return {"label": self.label, "model": self.model, "solver": self.solver, "error": self.error,
@@ -138,13 +154,24 @@ def timed(scene: Scene, state: Particles, trial: Trial, ref: np.ndarray | None, 
 
 
 def first_passing(scene: Scene, state: Particles, trials: list[Trial], ref: np.ndarray, target: float,
-                  tried: list[Trial], backends: Backends) -> Trial | None:
-    """Evaluate trials in order (cheapest first) until one's error is within target."""
-    for trial in trials:
-        timed(scene, state, trial, ref, backends)
-        tried.append(trial)
-        if trial.error <= target:
-            return trial
+                  tried: list[Trial], backends: Backends, budget: float = math.inf) -> Trial | None:
+    """Evaluate trials in order (cheapest first) until one's error is within target and its
+    measured evaluation is cheaper than ``budget`` seconds (the reference's).
+
+    A trial that fails by less than RESCUE_FACTOR is followed by its ``tighter`` variant.
+    """
+    for first in trials:
+        trial = first
+        while trial is not None:
+            timed(scene, state, trial, ref, backends)
+            tried.append(trial)
+            if trial.error <= target:
+                if trial.seconds < budget:
+                    return trial
+                log.info("auto: %s meets the accuracy but costs %.3g s >= the reference's %.3g s", trial.label,
+                         trial.seconds, budget)
+                break
+            trial = trial.tighter if trial.error <= RESCUE_FACTOR * target else None
     return None
 
 
@@ -161,12 +188,53 @@ def resolution_trials(scene: Scene, state: Particles, dipole: str, rtol: float) 
                 cost = float(np.prod(grid)) * np.log(np.prod(grid)) + 12.0 * state.n * (t * r) ** 3
                 trials.append((cost, Trial(f"spectral {grid[0]}^3 (sigma/dx {r}), truncation {t:g}, {dipole}",
                                            base, {"grid": grid, "truncation": t, **rigid})))
-    elif scene.vessel is None and not scene.solver.get("mesh"):
-        for frac in FEM_CELL_FRACTIONS:
-            cells = [max(2, int(round(c * frac))) for c in scene.solver["cells"]]
-            trials.append((float(np.prod(cells)), Trial(f"fem {cells} cells, {dipole}", base, {"cells": cells, **rigid})))
+    else:
+        trials = fem_trials(scene, state, dipole, rigid)
     trials.sort(key=lambda x: x[0])
     return [t for _, t in trials]
+
+
+def fem_trials(scene: Scene, state: Particles, dipole: str, rigid: dict) -> list[tuple[float, Trial]]:
+    """(relative cost, trial) of the FE candidates: coarser meshes of the scene's shape and, for the
+    fieldsplit solver, its Krylov tolerance loosened to FEM_RTOL_SHARE * model.accuracy.
+
+    The cost is the mesh's cell count relative to the scene's (cells of size h number ~ h^-3).
+    A loosened trial that fails narrowly is retried with ten times tighter Krylov and rigidity
+    tolerances.
+    """
+    base = {"dipole": dipole}
+    sol = scene.solver
+    linear = {}
+    loose = FEM_RTOL_SHARE * float(scene.model["accuracy"])
+    if sol.get("linear", "fieldsplit") != "lu" and loose > float(sol.get("rtol", 0.0)):
+        linear = {"rtol": loose}
+    meshes: list[tuple[float, str, dict]] = []
+    if scene.vessel is None and not sol.get("mesh"):
+        for frac in FEM_CELL_FRACTIONS:
+            cells = [max(2, int(round(c * frac))) for c in sol["cells"]]
+            meshes.append((float(np.prod(cells)) / float(np.prod(sol["cells"])), f"{cells} cells", {"cells": cells}))
+    elif scene.domain_kind in ("pipe", "annulus"):
+        h, h_wall = mesh_sizes(scene.domain_kind, scene.vessel, sol, state.radii)
+        for factor in FEM_MESH_SIZE_FACTORS:
+            meshes.append((factor ** -3, f"mesh size {factor:g} x ({factor * h:.3g}, wall {factor * h_wall:.3g})",
+                           {"mesh_size": factor * h, "wall_mesh_size": factor * h_wall}))
+    if linear:
+        meshes.append((1.0, "the scene's mesh", {}))
+    out = []
+    for cost, label, solver in meshes:
+        if not linear:
+            out.append((cost, Trial(f"fem {label}, {dipole}", base, {**solver, **rigid})))
+            continue
+        # both tolerances are relative to the imposed flow (walls' motion included), so where a
+        # wall drives the flow their error in the particles' small disturbance can be larger
+        tight = {"rtol": 0.1 * linear["rtol"]}
+        tight.update({k: 0.1 * v for k, v in rigid.items()})
+        tighter = Trial(f"fem {label}, rtol {tight['rtol']:.0e}"
+                        + (f", rigidity_rtol {tight['rigidity_rtol']:.0e}" if rigid else "") + f", {dipole}",
+                        base, {**solver, **tight})
+        out.append((cost, Trial(f"fem {label}, rtol {linear['rtol']:.0e}, {dipole}", base,
+                                {**solver, **linear, **rigid}, tighter=tighter)))
+    return out
 
 
 def choose(scene: Scene, state: Particles) -> tuple[Scene, dict, object]:
@@ -190,7 +258,8 @@ def choose(scene: Scene, state: Particles) -> tuple[Scene, dict, object]:
                                             for d in levels], ref, target, tried, backends)
     dipole = dip_trial.model["dipole"] if dip_trial is not None else scene.model["dipole"]
     rtol = 0.1 * eps
-    res_trial = first_passing(base, state, resolution_trials(base, state, dipole, rtol), ref, target, tried, backends)
+    res_trial = first_passing(base, state, resolution_trials(base, state, dipole, rtol), ref, target, tried, backends,
+                              budget=reference.seconds)
     chosen = res_trial or dip_trial or reference
     if chosen is reference:
         model, solver = {}, ref_solver
@@ -204,9 +273,10 @@ def choose(scene: Scene, state: Particles) -> tuple[Scene, dict, object]:
     picked = variant(scene, model, solver)
     record = {"accuracy": eps, "safety": SAFETY, "chosen": chosen.label, "reason": reason,
               "model": {"dipole": picked.model["dipole"]},
-              "solver": {k: picked.solver[k] for k in (("backend", "grid", "truncation", "rigidity_rtol")
+              "solver": {k: picked.solver.get(k) for k in (("backend", "grid", "truncation", "rigidity_rtol")
                                                        if picked.solver["backend"] == "spectral"
-                                                       else ("backend", "cells", "degree", "rigidity_rtol"))},
+                                                       else ("backend", "cells", "degree", "mesh_size",
+                                                             "wall_mesh_size", "rtol", "rigidity_rtol"))},
               "candidates": [t.record() for t in tried], "pilot_s": time.perf_counter() - t0,
               "kept": "barrier and lubrication as the scene gives them"}
     log.info("auto: chose %s (%s)", chosen.label, reason)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import tomllib
 
 import numpy as np
 import pytest
@@ -17,7 +18,7 @@ import pytest
 from fcmfem.auto import REFERENCE_POINTS_PER_SIGMA, relative_error, spectral_grid
 from fcmfem.cli import main
 from fcmfem.mobility import ShearFlow
-from fcmfem.scene import load_scene
+from fcmfem.scene import load_scene, parse_scene
 from validation import check_bound
 
 SHEARED = """
@@ -126,3 +127,78 @@ auto = true
 """
     assert main(["check", str(write_scene(text))]) == 2
     assert "model.auto chooses among FCM models" in capsys.readouterr().err
+
+
+COUETTE = """
+name = "auto-fem"
+[domain]
+kind = "couette"
+size = [8.0, 8.0, 8.0]
+shear_rate = 1.0
+[particles]
+radius = 1.0
+positions = [[3.0, 3.5, 4.0], [5.2, 4.6, 4.1]]
+[model]
+dipole = "stresslet"
+{auto}
+[solver]
+backend = "fem"
+cells = [8, 8, 8]
+linear = "fieldsplit"
+"""
+
+
+def test_auto_on_the_finite_elements_meets_its_accuracy(write_scene, tmp_path):
+    """A wall-bounded scene: auto's candidates are the FE's own (coarser cells, a looser Krylov
+    tolerance); what it picks must match the full model (the scene's mesh at its 1e-8
+    tolerance) within the requested accuracy."""
+    accuracy = 1e-2
+    full = results(write_scene, tmp_path, COUETTE.format(auto=""), "full")
+    auto = results(write_scene, tmp_path, COUETTE.format(auto=f"auto = true\naccuracy = {accuracy}"), "auto")
+    rec = auto["model"]["auto"]
+    labels = [c["label"] for c in rec["candidates"]]
+    assert any("[4, 4, 4] cells" in x for x in labels) and any("rtol 1e-04" in x for x in labels)
+    x = np.asarray(full["positions"])
+    bg = ShearFlow(1.0, 4.0).moments(x).velocity
+    err = relative_error(np.asarray(auto["velocity"]) - bg, np.asarray(full["velocity"]) - bg)
+    check_bound("model.auto on the finite elements, 2 spheres in a Couette cell: velocity error against the full "
+                "model", err, below=accuracy, reference="the full model on the scene's mesh at rtol 1e-8",
+                tolerance_from="the requested model.accuracy (auto aims at half of it)")
+
+
+def test_fem_candidates_follow_the_shape_and_the_solver():
+    """Boxes coarsen their cells, pipes and annuli their cell sizes, a user's mesh never; the
+    fieldsplit tolerance is loosened on every mesh (with a tighter retry), LU's never."""
+    from fcmfem.auto import fem_trials
+    from fcmfem.particles import Particles
+
+    def scene_of(text):
+        return parse_scene(tomllib.loads(text))
+
+    state = Particles(positions=np.array([[3.0, 3.5, 4.0]]), radii=np.array([1.0]))
+    box = scene_of(COUETTE.format(auto="auto = true\naccuracy = 0.01"))
+    labels = [t.label for _, t in sorted(fem_trials(box, state, "stresslet", {"rigidity_rtol": 1e-3}),
+                                         key=lambda x: x[0])]
+    assert labels[0].startswith("fem [4, 4, 4] cells, rtol 1e-04") and labels[-1].startswith("fem the scene's mesh")
+    trials = fem_trials(box, state, "stresslet", {"rigidity_rtol": 1e-3})
+    tight = trials[0][1].tighter
+    assert tight.solver["rtol"] == pytest.approx(1e-5) and tight.solver["rigidity_rtol"] == pytest.approx(1e-4)
+    lu = scene_of(COUETTE.format(auto="auto = true\naccuracy = 0.01").replace('"fieldsplit"', '"lu"'))
+    assert all("rtol" not in t.solver and t.tighter is None for _, t in fem_trials(lu, state, "stresslet", {}))
+    pipe = scene_of("""
+name = "p"
+[domain]
+kind = "pipe"
+radius = 4.0
+length = 12.0
+[particles]
+radius = 1.0
+positions = [[6.0, 0.0, 0.0]]
+[model]
+auto = true
+accuracy = 0.01
+""")
+    sizes = sorted(t.solver["mesh_size"] for _, t in fem_trials(pipe, state, "torque", {}) if "mesh_size" in t.solver)
+    from fcmfem.scene_domains import mesh_sizes
+    h, _ = mesh_sizes("pipe", pipe.vessel, pipe.solver, [1.0])
+    assert sizes == pytest.approx([1.5 * h, 2.0 * h])
