@@ -16,7 +16,7 @@ overlap in its warnings.  With the barrier they stop at a gap.
 
 Part 3, the DPS at low Stokes number.  Sheared inertial spheres (thesis chapter 3, e = 1) at
 phi = 0.02, 0.05, 0.1 and St = 0.1-10, 10 strain units through the scene route: the share of
-collisions that repeat the same pair's within one strain unit (``dps.REPEAT_LIMIT``: above 0.5
+collisions that repeat the same pair's within one strain unit (``dps_stats.REPEAT_LIMIT``: above 0.5
 the run warns that its collision statistics are not binary collisions), and the total and
 first-encounter collision frequencies against the Smoluchowski rate 8 phi gamma / pi.
 
@@ -171,7 +171,7 @@ def contact_study() -> dict:
 
 def dps_study(phis, stokes, strain: float) -> list[dict]:
     """Repeat fraction and collision frequencies of sheared DPS runs (scene route, e = 1)."""
-    from fcmfem.dps import REPEAT_LIMIT
+    from fcmfem.dps_stats import REPEAT_LIMIT
     from fcmfem.run import run_table
 
     rows = []

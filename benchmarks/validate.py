@@ -94,6 +94,59 @@ def inelastic_rows(d: list) -> list[dict]:
     return out
 
 
+def viscosity_rows(d: dict) -> list[dict]:
+    out = []
+    for r in d["rows"]:
+        case = f"DPS particulate viscosity, St = {r['St']:g}, phi = {r['phi']:g}, e = 1"
+        out.append(row(f"{case}: total", "eqs 3-63 + 3-69 (full moment solution; Boussinesq model beside)",
+                       r["dps"]["total"], r["full"]["total"],
+                       f"DPS/full - 1 = {r['dps']['total'] / r['full']['total'] - 1:+.1%}, "
+                       f"DPS/model - 1 = {r['dps']['total'] / r['boussinesq']['total'] - 1:+.1%}", None,
+                       f"block stderr {r['dps_stderr']['total']:.2g}; reported (the theory fails in the quenched state)"))
+        bal = r["energy_balance_steady"]
+        out.append(row(f"{case}: shear work / (drag dissipation + dE/dt)", "fluctuation energy balance (exact, e = 1)",
+                       bal, 1.0, "2% rel", abs(bal - 1) <= 0.02,
+                       "sampling of T_ij every 0.25 strain units + end-point T noise (0.4% at St = 10)"))
+    return out
+
+
+def restitution_rows(d: dict) -> list[dict]:
+    out = []
+    for r in d["impact"]["rows"]:
+        tol = 3 * (r["mean_e_stderr"] ** 2 + r["mean_e_derived_spread"] ** 2) ** 0.5
+        dev = r["mean_e"] - r["mean_e_derived"]
+        out.append(row(f"DPS impact-law restitution (beta = {d['impact']['beta']:g}), St = {r['St']:g}, "
+                       f"phi = {d['impact']['phi']:g}: <e_pp>", "eq 3-107 as derived, at the run's own T "
+                       f"(printed eq 3-106 gives {r['mean_e_printed']:.4f})", r["mean_e"], r["mean_e_derived"],
+                       f"3 stderr = {tol:.2g}", abs(dev) <= tol if r["St"] >= 20 else None,
+                       "block errors + eq 3-107 over T's error; asserted where T >> (gamma a)^2 (St >= 20)"))
+    c = d["constant"]
+    for r in c["rows"]:
+        out.append(row(f"DPS granular temperature, St = {c['St']:g}, phi = {c['phi']:g}, e = {r['e']:g} (fig 3-25a)",
+                       "eq 3-37 (ignited)", r["T"], r["T_theory"], f"DPS/theory - 1 = {r['T'] / r['T_theory'] - 1:+.1%}",
+                       None, "reported: the ignited theory needs T >> (gamma a)^2"))
+    return out
+
+
+def diffusion_rows(d: dict) -> list[dict]:
+    out = []
+    for c in d["sheared"]:
+        for key, name in (("D11", "D11"), ("D22", "D22"), ("D33", "D33"), ("D12", "(D12 + D21)/2")):
+            m, err, th = c["dps"][key], c["dps"][key + "_stderr"], c["theory"][key]
+            out.append(row(f"DPS self-diffusion {name}, St = {c['St']:g}, phi = {c['phi']:g}, e = 1",
+                           "eq 3-92 at the run's own T_ij and collision time", m, th,
+                           f"DPS/theory - 1 = {m / th - 1:+.1%} ({(m - th) / err:+.1f} stderr)", None,
+                           "block stderr of 2 seeds x 4 blocks; reported (a kinetic-theory closure)"))
+    for q in d["quiescent"]:
+        if q["collisions"] == 0:
+            for s in q["species"]:
+                out.append(row(f"DPS bidisperse quiescent decay, phi = {q['phi']:g}, a = {s['radius']:g}: "
+                               "max |T_s/exact - 1|", "T_s(0) exp(-2t/tau_s), tau_s = tau_ref (a/a_ref)^2",
+                               s["max_rel_deviation"], 0.0, "1e-10 abs", s["max_rel_deviation"] <= 1e-10,
+                               "exact flights without collisions: round-off"))
+    return out
+
+
 def couette_rows(d: dict) -> list[dict]:
     c, p = d["couette"], d["periodic"]
     return [row(f"Couette FE vs Lees-Edwards spectral, phi = {d['phi']}: effective viscosity",
@@ -119,7 +172,7 @@ def stability_rows(d: dict) -> list[dict]:
                            "pressed by the shear", r["stopped"], None, "stops with a clear message", True,
                            "tests/test_stability.py pins the message"))
             continue
-        out.append(row(case + "share of repeated collisions", "warning above dps.REPEAT_LIMIT", r["repeat_fraction"],
+        out.append(row(case + "share of repeated collisions", "warning above dps_stats.REPEAT_LIMIT", r["repeat_fraction"],
                        r["limit"], "warned iff above", r["warned"] == (r["repeat_fraction"] > r["limit"]),
                        "binary-collision theory does not describe chattering pairs"))
     for r in d.get("resolution", []):
@@ -231,6 +284,12 @@ STUDIES = [
     Study("sedimentation", ["benchmarks/sedimentation_study.py", "--seeds", "8", "--count", "128"],
           "sedimentation.json", sedimentation_rows, ["hindered_settling.png"], "sedimentation.md", 3),
     Study("inelastic", ["benchmarks/inelastic_study.py"], "inelastic.json", inelastic_rows, [], "dps.md", 10),
+    Study("restitution", ["benchmarks/restitution_study.py"], "restitution.json", restitution_rows,
+          ["restitution_dissipation.png", "restitution_pdf.png"], "dps.md", 6),
+    Study("viscosity", ["benchmarks/viscosity_study.py"], "particulate_viscosity.json", viscosity_rows,
+          ["particulate_viscosity.png"], "dps.md", 5),
+    Study("diffusion", ["benchmarks/diffusion_study.py"], "diffusion.json", diffusion_rows,
+          ["diffusion_tensor.png"], "dps.md", 6),
     Study("stability", ["benchmarks/stability_study.py"], "stability.json", stability_rows,
           ["stability_ab4.png", "stability_dps.png", "stability_resolution.png", "stability_wall.png"],
           "validation.md", 13),

@@ -25,7 +25,8 @@ E = exp(-t/tau_p), s1 = tau_p (1 - E), the slip w = v_x - u(y) and c = Ly/2::
 
 with phi2 = (h - 1 + e^-h)/h^2 and psi = (1 - e^-h - h e^-h)/h^2, h = t/tau_p, evaluated by
 series for small h so that tau_p -> infinity (no drag) is exact free flight.  The relative
-position of two spheres obeys the same ODE with c = 0, also across Lees-Edwards images.
+position of two spheres of one tau_p obeys the same ODE with c = 0, also across Lees-Edwards
+images; with tau_p per sphere (``dps_species``) two that differ are followed on their own flights.
 
 Collisions without misses
 -------------------------
@@ -69,21 +70,19 @@ from typing import Callable
 
 import numpy as np
 
-from . import theory
+from . import dps_species, restitution, theory
 from .domains import Domain, PeriodicBox, reduce_offset
 from .dps_kernels import step_kernel
 from .encounters import count_repeats, repeat_window
 from .dps_lists import VerletLists
+from .dps_stats import PDF_EDGES, repeat_warning, sample, statistics
 from .particles import Particles, overlaps
 from .placement import random_positions
 from .stats import covariance, granular_temperature, velocity_fluctuations
-from .stats.diffusion import diffusivity
 
 logger = logging.getLogger(__name__)
 
 
-#: Velocity PDF bins, in units of the component's standard deviation.
-PDF_EDGES = np.linspace(-6.0, 6.0, 61)
 
 
 # ----------------------------------------------------------------------------------------
@@ -96,16 +95,18 @@ PDF_EDGES = np.linspace(-6.0, 6.0, 61)
 #: with (1 - e) it vanishes for elastic spheres, and at e = 0.9 it touches impacts below
 #: 1e-3 gamma a, whose energy is far below the statistical error of the runs here.
 ELASTIC_FRACTION = 1e-2
-#: The smallest restitution the event-driven collisions run with (``simulate``).
-MIN_EVENT_RESTITUTION = 1e-3
+#: The smallest restitution the event-driven collisions run with (``simulate``; ``restitution``).
+MIN_EVENT_RESTITUTION = restitution.MIN_EVENT_RESTITUTION
 
 
 @dataclass
 class DPSConfig:
     """Parameters of a DPS run.
 
-    relaxation_time:  tau_p of the drag (eq 3-4), one value for all spheres; math.inf for no drag
-                      (granular gas).  Masses (4/3) pi a^3 rho_p enter the collisions only
+    relaxation_time:  tau_p of the drag (eq 3-4) of every sphere, or of species 0 when
+                      relaxation_times is given; math.inf for no drag (a granular gas, whose masses
+                      (4/3) pi a^3 rho_p enter the collisions only)
+    relaxation_times: (N,) tau_p of each sphere (``dps_species``), or None
     restitution:      normal restitution e of particle-particle collisions, 0 < e <= 1 (eq 3-40)
     wall_restitution: restitution of particle-wall collisions (Couette); None means ``restitution``
     dt:               time step; None chooses min(tau_p, tau_c, 1/gamma)/steps_per_time_scale (section 3.4)
@@ -120,7 +121,13 @@ class DPSConfig:
     record_collisions: keep the log of every collision (time, i, j; j = -1/-2 lower/upper wall)
     elastic_speed:    impacts slower than this rebound elastically (TC model, against inelastic
                       collapse); None: ELASTIC_FRACTION (1 - e) max(|shear_rate|, 1/tau_p) times
-                      the mean radius
+                      the mean radius (max(|shear_rate|, 1/tau_p) times ELASTIC_FRACTION a with
+                      the impact law, whose e falls to 0 with the impact speed)
+    impact_beta:      beta of the impact-velocity restitution e = restitution exp(-beta/St_imp)
+                      (eq 3-100, ``fcmfem.restitution``: ``restitution`` is then e_max, for
+                      particles and walls); 0: constant restitution
+    viscosity:        the fluid's mu, which sets the impact law's speed scale; None: the mu that
+                      tau_p and the mean radius imply (2 rho_p a^2 / 9 tau_p, one species)
     """
 
     relaxation_time: float
@@ -134,6 +141,9 @@ class DPSConfig:
     neighbour_search: str = "cells"
     record_collisions: bool = False
     elastic_speed: float | None = None
+    relaxation_times: np.ndarray | None = None
+    impact_beta: float = 0.0
+    viscosity: float | None = None
 
     def __post_init__(self) -> None:
         if not self.relaxation_time > 0.0:
@@ -148,6 +158,8 @@ class DPSConfig:
             raise ValueError(f"neighbour_search must be 'cells' or 'all', got {self.neighbour_search!r}")
         if not self.skin > 0.0:
             raise ValueError(f"skin must be > 0, got {self.skin}")
+        if not (math.isfinite(self.impact_beta) and self.impact_beta >= 0.0):
+            raise ValueError(f"impact_beta must be a number >= 0, got {self.impact_beta}")
 
     @property
     def e_wall(self) -> float:
@@ -207,7 +219,8 @@ class DPSState:
     dt, skin: the time step and the current Verlet skin (absolute length)
     n_collisions, n_wall_collisions: totals since the start
     stats_*: accumulators since statistics began (stats_started False during the warmup)
-    displacement (N,3): unwrapped displacement since statistics began (for the MSD)
+    displacement (N,3): unwrapped displacement since statistics began (for the MSD); nonaffine (N,) its x
+    part relative to the fluid, stats_species (S,12), series_dispersion (K,S,4): ``dps_diffusion``
     series_t, series_T (K,), series_msd (K,3): time series at every sample
     """
 
@@ -233,7 +246,14 @@ class DPSState:
     stats_virial: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
     stats_wall_impulse: np.ndarray = field(default_factory=lambda: np.zeros((2, 3)))
     stats_pdf: np.ndarray = field(default_factory=lambda: np.zeros((3, PDF_EDGES.size - 1)))
+    # restitutions applied (``dps_kernels.impact_restitution``): pairs, walls
+    stats_restitution: np.ndarray = field(default_factory=lambda: np.zeros((2, 4)))
+    stats_restitution_hist: np.ndarray = field(
+        default_factory=lambda: np.zeros((2, restitution.HISTOGRAM_EDGES.size - 1)))
     displacement: np.ndarray | None = None
+    nonaffine: np.ndarray | None = None
+    stats_species: np.ndarray = field(default_factory=lambda: np.zeros((0, 12)))
+    series_dispersion: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 4)))
     series_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
     series_T: np.ndarray = field(default_factory=lambda: np.zeros(0))
     series_msd: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
@@ -245,6 +265,8 @@ class DPSState:
     def __post_init__(self) -> None:
         if self.displacement is None:
             self.displacement = np.zeros_like(self.positions)
+        if self.nonaffine is None:
+            self.nonaffine = np.zeros(self.positions.shape[0])
 
     def recent_pairs(self) -> dict[int, float]:
         """{pair key: last collision time} of the pairs that collided recently (``count_repeats``),
@@ -329,7 +351,7 @@ def choose_time_step(domain: Domain, radii: np.ndarray, config: DPSConfig, tempe
     a = float(np.mean(radii))
     phi = float(np.sum(4.0 / 3.0 * np.pi * radii**3) / domain.volume())
     gam = abs(domain.shear_rate)
-    tau = config.relaxation_time
+    tau = dps_species.shortest_relaxation_time(config)
     T = float(temperature)
     if gam > 0.0 and phi > 0.0:
         St = gam * tau if math.isfinite(tau) else 1e6
@@ -352,134 +374,6 @@ def choose_time_step(domain: Domain, radii: np.ndarray, config: DPSConfig, tempe
     return min(scales) / config.steps_per_time_scale
 
 
-# ----------------------------------------------------------------------------------------
-# Statistics
-# ----------------------------------------------------------------------------------------
-def self_diffusivity(t: np.ndarray, msd: np.ndarray) -> float | None:
-    """D = (1/2) d<dx^2>/dt at long times (eq 3-96), or None while the motion is not diffusive.
-
-    t (K,), msd (K,).  The one rule of the package (``stats.diffusion.diffusivity``, as the FCM
-    statistics use): the diffusive regime is the long-time tail where every local log-log slope
-    is 1 within 0.15, over at least a factor 2 in time, and D comes from a straight-line fit
-    there.  (The DPS used to fit the second half of the record and accept a slope within 0.2:
-    a tail that bends late, or starts late, was fitted where it was not yet linear.)
-    """
-    return diffusivity(t, msd)
-
-
-def _sample(state: DPSState, domain: Domain, masses: np.ndarray, config: DPSConfig) -> float:
-    """Record one sample (time series; accumulators once statistics run); returns instantaneous T."""
-    vpp = velocity_fluctuations(domain, state.positions, state.velocities)
-    T_now = granular_temperature(covariance(vpp))
-    state.series_t = np.append(state.series_t, state.time)
-    state.series_T = np.append(state.series_T, T_now)
-    if not state.stats_started and state.time >= config.warmup - 1e-12 * max(1.0, abs(config.warmup)):
-        _start_statistics(state)
-    if state.stats_started:
-        state.stats_samples += 1
-        state.stats_sum_v += vpp.sum(axis=0)
-        state.stats_sum_vv += vpp.T @ vpp
-        state.stats_sum_mv += masses @ vpp
-        state.stats_sum_mvv += (vpp * masses[:, None]).T @ vpp
-        std = vpp.std(axis=0)
-        for c in range(3):
-            if std[c] > 0.0:
-                state.stats_pdf[c] += np.histogram((vpp[:, c] - vpp[:, c].mean()) / std[c], bins=PDF_EDGES)[0]
-        state.series_msd = np.vstack([state.series_msd, np.mean(state.displacement**2, axis=0)])
-        state.series_msd_t = np.append(state.series_msd_t, state.time - state.stats_t0)
-    return T_now
-
-
-def _start_statistics(state: DPSState) -> None:
-    state.stats_started = True
-    state.stats_t0 = state.time
-    state.displacement[:] = 0.0
-    state.stats_collisions = 0
-    state.stats_repeat_collisions = 0
-    state.stats_wall_collisions = 0
-    state.stats_virial[:] = 0.0
-    state.stats_wall_impulse[:] = 0.0
-
-
-#: Share of repeated collisions above which a run's collision statistics are not binary
-#: collisions (benchmarks/stability_study.py, part 3: it passes 0.5 near St = 1 at phi = 0.05).
-REPEAT_LIMIT = 0.5
-
-
-def repeat_warning(stats: dict) -> list[str]:
-    """One warning when most collisions repeat a pair's previous one within the repeat window."""
-    rep = stats.get("repeat_fraction")
-    if rep is None or rep <= REPEAT_LIMIT:
-        return []
-    return [f"{rep:.0%} of the collisions repeat the same pair's within {stats['repeat_window']:.3g} time units: "
-            "pairs pressed together by the shear against the drag chatter (low St), which binary-collision theory "
-            "does not describe; compare first_collision_frequency (encounters), not collision_frequency, with it, "
-            "and expect the event count, and the cost, to grow as St falls"]
-
-
-def statistics(state: DPSState, domain: Domain, radii: np.ndarray, config: DPSConfig) -> dict:
-    """The docs/contract.md statistics of a run from its accumulators.
-
-    T (3,3), granular_temperature, kinetic_stress (3,3) = <sum m v''v''>/V, collisional_stress
-    (3,3) eq 3-46 (both in units of particle_density), collision_frequency (per particle per time),
-    collision_time (eq 3-4: 1/frequency), D22, D33 (or None), time_series {t, granular_temperature},
-    velocity_pdf {edges, density (3, bins)}, wall_stress (2,3) for a Couette slab.
-    """
-    n = state.positions.shape[0]
-    vol = domain.volume()
-    out: dict = {"samples": state.stats_samples, "averaging_time": state.time - state.stats_t0}
-    if state.stats_samples > 0:
-        count = state.stats_samples * n
-        mean = state.stats_sum_v / count
-        T = state.stats_sum_vv / count - np.outer(mean, mean)
-        mtot = (4.0 / 3.0 * np.pi * np.sum(radii**3) * config.particle_density)
-        mean_m = state.stats_sum_mv / state.stats_samples
-        kin = (state.stats_sum_mvv / state.stats_samples - np.outer(mean_m, mean_m) / mtot) / vol
-        width = np.diff(PDF_EDGES)
-        tot = state.stats_pdf.sum(axis=1, keepdims=True)
-        density = np.divide(state.stats_pdf, tot * width, out=np.zeros_like(state.stats_pdf), where=tot > 0)
-    else:
-        T = np.full((3, 3), np.nan)
-        kin = np.full((3, 3), np.nan)
-        density = np.zeros_like(state.stats_pdf)
-    span = state.time - state.stats_t0
-    out["T"] = T
-    out["granular_temperature"] = float(np.trace(T) / 3.0)
-    out["kinetic_stress"] = kin
-    if state.stats_started and span > 0.0:
-        out["collisional_stress"] = state.stats_virial / (vol * span)
-        freq = 2.0 * state.stats_collisions / (n * span)
-        out["collision_frequency"] = float(freq)
-        out["collision_time"] = float(1.0 / freq) if freq > 0.0 else None
-        # a pair that touches again within the repeat window is one encounter (count_repeats):
-        # binary-collision theories count encounters
-        first = 2.0 * (state.stats_collisions - state.stats_repeat_collisions) / (n * span)
-        out["first_collision_frequency"] = float(first)
-        out["repeat_collisions"] = int(state.stats_repeat_collisions)
-        out["repeat_fraction"] = (float(state.stats_repeat_collisions / state.stats_collisions)
-                                  if state.stats_collisions else None)
-        out["repeat_window"] = float(repeat_window(domain, config))
-        if domain.walls:
-            area = domain.size[0] * domain.size[2]
-            out["wall_stress"] = state.stats_wall_impulse / (area * span)
-            out["wall_collision_frequency"] = float(state.stats_wall_collisions / (n * span))
-    else:
-        out["collisional_stress"] = np.full((3, 3), np.nan)
-        out["collision_frequency"] = None
-        out["collision_time"] = None
-    msd = state.series_msd
-    out["D22"] = self_diffusivity(state.series_msd_t, msd[:, 1]) if msd.shape[0] else None
-    out["D33"] = self_diffusivity(state.series_msd_t, msd[:, 2]) if msd.shape[0] else None
-    out["msd"] = {"t": state.series_msd_t.copy(), "msd": msd.copy()}
-    out["time_series"] = {"t": state.series_t.copy(), "granular_temperature": state.series_T.copy()}
-    out["velocity_pdf"] = {"edges": PDF_EDGES.copy(), "density": density}
-    out["volume_fraction"] = float(np.sum(4.0 / 3.0 * np.pi * radii**3) / vol)
-    return out
-
-
-# ----------------------------------------------------------------------------------------
-# Driver
-# ----------------------------------------------------------------------------------------
 def initial_state(domain: Domain, particles: Particles, config: DPSConfig) -> DPSState:
     """State at t = 0: wrapped positions; velocities given, or the local fluid velocity (thesis 3.4)."""
     vel = (particles.velocities if particles.velocities is not None
@@ -523,7 +417,7 @@ def simulate(
         state = initial_state(domain, particles, config)
     if state.positions.shape != (radii.size, 3):
         raise ValueError("state and particles disagree on the number of particles")
-    inv_tau = 0.0 if math.isinf(config.relaxation_time) else 1.0 / config.relaxation_time
+    inv_tau = dps_species.inverse_relaxation_times(config, radii.size)
     gam = float(domain.shear_rate)
     lx, ly, lz = (float(s) for s in domain.size)
     walls = bool(domain.walls)
@@ -543,11 +437,16 @@ def simulate(
     max_events = 1000 * max(radii.size, 10)
     v_el = config.elastic_speed
     if v_el is None:
-        v_el = ELASTIC_FRACTION * (1.0 - config.restitution) * max(abs(gam), inv_tau) * float(radii.mean())
+        loss = 1.0 if config.impact_beta > 0.0 else 1.0 - config.restitution
+        v_el = ELASTIC_FRACTION * loss * max(abs(gam), float(inv_tau.max())) * float(radii.mean())
+    # 6 pi mu beta of the impact law (eq 3-100)
+    mu = (config.viscosity if config.viscosity is not None
+          else restitution.implied_viscosity(config.particle_density, float(radii.mean()), config.relaxation_time))
+    beta_visc = 6.0 * math.pi * config.impact_beta * mu
     t_start = _time.perf_counter()
     steps0 = state.step
     if state.step == 0 and state.series_t.size == 0:
-        _notify(on_sample, state, _sample(state, domain, masses, config))
+        _notify(on_sample, state, sample(state, domain, masses, config, particles.species))
     lists.build(state.positions, state.offset, state.time, state.skin)
     while state.step < steps:
         lists.refresh(state.positions, state.velocities, state.offset, state.time, state.dt)
@@ -555,11 +454,13 @@ def simulate(
         while True:
             virial = np.zeros((3, 3))
             wall_imp = np.zeros((2, 3))
+            rest_acc = np.zeros_like(state.stats_restitution)
+            rest_hist = np.zeros_like(state.stats_restitution_hist)
             ncoll, nwall, log_t, log_i, log_j, nlog, status = step_kernel(
                 state.positions, state.velocities, radii, masses, lists.nb, lists.count,
                 state.dt, inv_tau, gam, lx, ly, lz, state.offset, walls, e_pp, e_pw, v_el,
-                lists.path, state.displacement, virial, wall_imp, log_t, log_i, log_j,
-                True, max_events)
+                lists.path, state.displacement, state.nonaffine, virial, wall_imp, log_t, log_i, log_j,
+                True, max_events, beta_visc, rest_acc, rest_hist)
             if status != 0:
                 raise RuntimeError(
                     f"dps: more than {max_events} collisions in step {state.step}: a pair collides again and again "
@@ -593,13 +494,15 @@ def simulate(
             state.stats_wall_collisions += int(nwall)
             state.stats_virial += virial
             state.stats_wall_impulse += wall_imp
+            state.stats_restitution += rest_acc
+            state.stats_restitution_hist += rest_hist
         if config.record_collisions and nlog:
             logs.append(((state.step - 1) * state.dt + log_t[:nlog], log_i[:nlog].copy(), log_j[:nlog].copy()))
         if state.step % sample_every == 0:
-            _notify(on_sample, state, _sample(state, domain, masses, config))
+            _notify(on_sample, state, sample(state, domain, masses, config, particles.species))
     wall = _time.perf_counter() - t_start
     done = state.step - steps0
-    stats = statistics(state, domain, radii, config)
+    stats = statistics(state, domain, radii, config, particles.species)
     if stats["D22"] is None and state.stats_samples > 0:
         warnings.append("D22/D33: the mean-square displacement is not yet diffusive; run longer")
     if gam != 0.0 and isinstance(domain, PeriodicBox) and stats.get("collision_time"):
@@ -625,16 +528,17 @@ def simulate(
 
 def sheared_random_suspension(n: int, phi: float, stokes_number: float, restitution: float = 1.0,
                               warmup: float = 0.0, strain: float = 10.0, seed: int = 1,
-                              sample_strain: float = 0.25) -> DPSResult:
+                              sample_strain: float = 0.25, impact_beta: float = 0.0) -> DPSResult:
     """n spheres (a = 1, gamma = 1) at random positions and volume fraction phi in a cube with
     Lees-Edwards images, started on the streamlines, run for ``warmup`` + ``strain`` strain units
     (statistics after the warm-up) and sampled every ``sample_strain``: the set-up of the
-    kinetic-theory studies and tests."""
+    kinetic-theory studies and tests (``impact_beta``: ``DPSConfig.impact_beta``)."""
     side = (n * 4.0 / 3.0 * math.pi / phi) ** (1.0 / 3.0)
     box = PeriodicBox(size=[side] * 3, shear_rate=1.0)
     particles = Particles(random_positions(box, np.ones(n), seed=seed), np.ones(n))
     cfg = config_from_parameters(1.0, stokes_number=stokes_number, restitution=restitution)
     cfg.warmup = float(warmup)
+    cfg.impact_beta = float(impact_beta)
     state = initial_state(box, particles, cfg)
     return simulate(box, particles, cfg, steps=int((warmup + strain) / state.dt),
                     sample_every=max(1, int(sample_strain / state.dt)), state=state)

@@ -10,6 +10,7 @@ import numba
 import numpy as np
 
 from .cells import wrap_point_xz
+from .restitution import MIN_EVENT_RESTITUTION
 
 #: Contacts are resolved to |r|^2 - sigma^2 <= _CONTACT_TOL sigma^2 (a gap of 5e-13 sigma).
 _CONTACT_TOL = 1e-12
@@ -67,21 +68,27 @@ def _peculiar_path_bound(vy0, w0, vz0, t, gam):
 
 @numba.njit(cache=True)
 def _state_at(pos, vel, loc_t, p, t, inv_tau, gam, yc):
-    """State of particle p at step-local time t, from its last update at loc_t[p]."""
+    """State of particle p at step-local time t, from its last update at loc_t[p] (inv_tau (N,))."""
     return flight(pos[p, 0], pos[p, 1], pos[p, 2], vel[p, 0], vel[p, 1], vel[p, 2],
-                   t - loc_t[p], inv_tau, gam, yc)
+                   t - loc_t[p], inv_tau[p], gam, yc)
 
 
 @numba.njit(cache=True)
-def _advance(pos, vel, loc_t, path, disp, p, t, inv_tau, gam, yc):
-    """Move particle p to step-local time t along its exact flight (in place)."""
+def _advance(pos, vel, loc_t, path, disp, nonaffine, p, t, inv_tau, gam, yc):
+    """Move particle p to step-local time t along its exact flight (in place; inv_tau (N,)).
+
+    nonaffine[p] gains the flight's x-displacement relative to the fluid, int (v_x - u(y)) dt
+    = w0 tau_p (1 - E) - gamma v_y0 t^2 psi (the slip terms of the closed form, module doc).
+    """
     dt = t - loc_t[p]
     if dt <= 0.0:
         return
     w0 = vel[p, 0] - gam * (pos[p, 1] - yc)
     path[p] += _peculiar_path_bound(vel[p, 1], w0, vel[p, 2], dt, gam)
     x, y, z, vx, vy, vz = flight(pos[p, 0], pos[p, 1], pos[p, 2], vel[p, 0], vel[p, 1], vel[p, 2],
-                                  dt, inv_tau, gam, yc)
+                                  dt, inv_tau[p], gam, yc)
+    _, s1, _, s3 = _flight_factors(dt, inv_tau[p])
+    nonaffine[p] += w0 * s1 - gam * vel[p, 1] * s3
     disp[p, 0] += x - pos[p, 0]
     disp[p, 1] += y - pos[p, 1]
     disp[p, 2] += z - pos[p, 2]
@@ -113,7 +120,7 @@ def _image(dx, dy, dz, lx, ly, lz, offset, periodic_y):
 
 @numba.njit(cache=True)
 def _relative(pos, vel, loc_t, i, j, t, inv_tau, gam, yc, lx, ly, lz, offset_t, periodic_y):
-    """Relative position r = x_j - x_i (minimum image) and velocity g at step-local time t."""
+    """Relative position r = x_j - x_i (minimum image) and velocity g at step-local time t (inv_tau (N,))."""
     xi, yi, zi, vxi, vyi, vzi = _state_at(pos, vel, loc_t, i, t, inv_tau, gam, yc)
     xj, yj, zj, vxj, vyj, vzj = _state_at(pos, vel, loc_t, j, t, inv_tau, gam, yc)
     rx, ry, rz, n = _image(xj - xi, yj - yi, zj - zi, lx, ly, lz, offset_t, periodic_y)
@@ -143,21 +150,9 @@ def _first_contact(rx, ry, rz, gx, gy, gz, sigma, horizon, inv_tau, gam):
     t = 0.0
     for _ in range(_MAX_ITER):
         x, y, z, ux, uy, uz = flight(rx, ry, rz, gx, gy, gz, t, inv_tau, gam, 0.0)
-        f = x * x + y * y + z * z - s2
-        fp = 2.0 * (x * ux + y * uy + z * uz)
-        if f <= tol:
-            if fp < 0.0:
-                return t
-            # in contact and separating: the lower bound f' d - m d^2 / 2 stays positive until 2 f'/m
-            if m == 0.0:
-                return np.inf
-            d = 2.0 * fp / m
-        elif fp <= 0.0:
-            d = 2.0 * f / (math.sqrt(fp * fp + 2.0 * m * f) - fp)
-        else:
-            if m == 0.0:
-                return np.inf
-            d = (math.sqrt(fp * fp + 2.0 * m * f) + fp) / m
+        d = _safe_step(x * x + y * y + z * z - s2, 2.0 * (x * ux + y * uy + z * uz), m, tol)
+        if d == 0.0:
+            return t
         if d <= 1e-15 * horizon:
             d = 1e-15 * horizon
         t += d
@@ -165,6 +160,84 @@ def _first_contact(rx, ry, rz, gx, gy, gz, sigma, horizon, inv_tau, gam):
             return np.inf
     # a near-grazing approach that did not converge: contact if it is (almost) there
     x, y, z, ux, uy, uz = flight(rx, ry, rz, gx, gy, gz, t, inv_tau, gam, 0.0)
+    if x * x + y * y + z * z - s2 < 1e-8 * s2 and x * ux + y * uy + z * uz < 0.0:
+        return t
+    return np.inf
+
+
+@numba.njit(cache=True)
+def _safe_step(f, fp, m, tol):
+    """One conservative-advancement step from a point where f = |r|^2 - sigma^2 and f' = df/dt,
+    with -f'' <= m ahead: 0 for a contact here (f <= tol while approaching), inf when f never
+    returns to 0 (m = 0 and separating), else the step d at which the lower bound
+    f + f' d - m d^2 / 2 first vanishes (it never passes the first root of f).
+    """
+    if f <= tol:
+        if fp < 0.0:
+            return 0.0
+        # in contact and separating: the lower bound f' d - m d^2 / 2 stays positive until 2 f'/m
+        if m == 0.0:
+            return np.inf
+        return 2.0 * fp / m
+    if fp <= 0.0:
+        return 2.0 * f / (math.sqrt(fp * fp + 2.0 * m * f) - fp)
+    if m == 0.0:
+        return np.inf
+    return (math.sqrt(fp * fp + 2.0 * m * f) + fp) / m
+
+
+@numba.njit(cache=True)
+def _paths_relative(si, sj, rx, ry, rz, shift, t, inv_tau_i, inv_tau_j, gam, yc):
+    """r = x_j - x_i and g = v_j - v_i after time t of the two separate flights from states si, sj
+    (6-tuples x, y, z, vx, vy, vz); r starts at (rx, ry, rz), the image of j chosen at the start,
+    which moves ``shift`` (n gamma Ly) faster in x than j itself."""
+    xi, yi, zi, vxi, vyi, vzi = flight(si[0], si[1], si[2], si[3], si[4], si[5], t, inv_tau_i, gam, yc)
+    xj, yj, zj, vxj, vyj, vzj = flight(sj[0], sj[1], sj[2], sj[3], sj[4], sj[5], t, inv_tau_j, gam, yc)
+    return (rx + (xj - sj[0]) - (xi - si[0]) + shift * t, ry + (yj - sj[1]) - (yi - si[1]),
+            rz + (zj - sj[2]) - (zi - si[2]), vxj - vxi + shift, vyj - vyi, vzj - vzi)
+
+
+@numba.njit(cache=True)
+def _first_contact_paths(pos, vel, loc_t, i, j, t0, sigma, horizon, inv_tau, gam, yc,
+                         lx, ly, lz, offset_t, periodic_y):
+    """First time in [0, horizon] after step-local t0 at which spheres i and j of different
+    relaxation times touch while approaching, or inf.
+
+    With tau_i != tau_j the separation does not follow one drag flight: it is the difference of
+    the two exact flights (``_paths_relative``).  The advancement is ``_first_contact``'s with
+    bounds for two paths: |r''| <= |a_i| + |a_j|, |a_p| = |v_p - u|/tau_p with the slip
+    |w_p| <= |w_p0| + |gamma v_py0| t and |v_py|, |v_pz| decaying, so -f'' <= 2 R (|a_i| + |a_j|).
+    """
+    si = _state_at(pos, vel, loc_t, i, t0, inv_tau, gam, yc)
+    sj = _state_at(pos, vel, loc_t, j, t0, inv_tau, gam, yc)
+    rx, ry, rz, n = _image(sj[0] - si[0], sj[1] - si[1], sj[2] - si[2], lx, ly, lz, offset_t, periodic_y)
+    shift = n * gam * ly
+    ti, tj = inv_tau[i], inv_tau[j]
+    s2 = sigma * sigma
+    wi = abs(si[3] - gam * (si[1] - yc)) + abs(gam * si[4]) * horizon
+    wj = abs(sj[3] - gam * (sj[1] - yc)) + abs(gam * sj[4]) * horizon
+    gymax = abs(si[4]) + abs(sj[4])
+    gzmax = abs(si[5]) + abs(sj[5])
+    gxmax = abs(gam) * (abs(ry) + gymax * horizon) + wi + wj
+    vmax = math.sqrt(gxmax * gxmax + gymax * gymax + gzmax * gzmax)
+    r0 = math.sqrt(rx * rx + ry * ry + rz * rz)
+    if r0 - sigma > vmax * horizon:
+        return np.inf
+    amax = (ti * math.sqrt(wi * wi + si[4] * si[4] + si[5] * si[5])
+            + tj * math.sqrt(wj * wj + sj[4] * sj[4] + sj[5] * sj[5]))
+    m = 2.0 * (r0 + vmax * horizon) * amax  # -f'' <= m on [0, horizon]
+    t = 0.0
+    for _ in range(_MAX_ITER):
+        x, y, z, ux, uy, uz = _paths_relative(si, sj, rx, ry, rz, shift, t, ti, tj, gam, yc)
+        d = _safe_step(x * x + y * y + z * z - s2, 2.0 * (x * ux + y * uy + z * uz), m, _CONTACT_TOL * s2)
+        if d == 0.0:
+            return t
+        if d <= 1e-15 * horizon:
+            d = 1e-15 * horizon
+        t += d
+        if t > horizon:
+            return np.inf
+    x, y, z, ux, uy, uz = _paths_relative(si, sj, rx, ry, rz, shift, t, ti, tj, gam, yc)
     if x * x + y * y + z * z - s2 < 1e-8 * s2 and x * ux + y * uy + z * uz < 0.0:
         return t
     return np.inf
@@ -271,16 +344,22 @@ def _predict_partners(p, t, dt, pos, vel, loc_t, radii, cnt, nb, nb_count, skip,
         q = nb[p, k]
         if q == skip:
             continue
-        rx, ry, rz, gx, gy, gz = _relative(pos, vel, loc_t, p, q, t, inv_tau, gam, yc,
-                                           lx, ly, lz, offset_t, periodic_y)
-        tc = _first_contact(rx, ry, rz, gx, gy, gz, radii[p] + radii[q], horizon, inv_tau, gam)
+        # one tau_p: the relative drag flight; two: both flights (branching here keeps the
+        # common case inlined: a helper holding both branches cost 12% of a monodisperse run)
+        if inv_tau[p] == inv_tau[q]:
+            rx, ry, rz, gx, gy, gz = _relative(pos, vel, loc_t, p, q, t, inv_tau, gam, yc,
+                                               lx, ly, lz, offset_t, periodic_y)
+            tc = _first_contact(rx, ry, rz, gx, gy, gz, radii[p] + radii[q], horizon, inv_tau[p], gam)
+        else:
+            tc = _first_contact_paths(pos, vel, loc_t, p, q, t, radii[p] + radii[q], horizon, inv_tau, gam, yc,
+                                      lx, ly, lz, offset_t, periodic_y)
         if tc <= horizon:
             if size == ht.size:
                 ht, hp = _heap_grow(ht, hp)
             size = _heap_push(ht, hp, size, t + tc, p, q, cnt[p], cnt[q])
     if walls:
         x, y, z, vx, vy, vz = _state_at(pos, vel, loc_t, p, t, inv_tau, gam, yc)
-        tw, wall = _wall_contact(y, vy, radii[p], ly, horizon, inv_tau)
+        tw, wall = _wall_contact(y, vy, radii[p], ly, horizon, inv_tau[p])
         if tw <= horizon:
             if size == ht.size:
                 ht, hp = _heap_grow(ht, hp)
@@ -289,13 +368,41 @@ def _predict_partners(p, t, dt, pos, vel, loc_t, radii, cnt, nb, nb_count, skip,
 
 
 @numba.njit(cache=True)
-def _collide_pair(pos, vel, mass, i, j, e, v_el, gam, lx, ly, lz, offset_t, periodic_y, virial):
-    """Hard-sphere rebound of i and j at contact (corrected eq 3-40); adds r (x) J to virial (3,3).
+def impact_restitution(speed, e0, scale, v_el, rest_acc, rest_hist, row):
+    """Restitution of one impact at normal speed ``speed`` > 0, recorded in row ``row`` (0: pairs,
+    1: walls) of rest_acc (2,4: count, sum e, sum e^2 of the impacts at or above v_el; the
+    elastic TC impacts below it) and rest_hist (2,K: the histogram of those e on [0, 1]).
 
+    e = e0 for scale = 0 (constant restitution), else e0 exp(-scale/speed) (eq 3-100 with
+    scale = 6 pi mu beta a*^2/m*, ``restitution.speed_scale``) floored at MIN_EVENT_RESTITUTION.
     Impacts slower than v_el rebound elastically (the TC model of Luding & McNamara 1998): an
     inelastic pair pressed together by the shear would otherwise collide ever faster, without
-    end (inelastic collapse; at e = 0 after its first contact).  Returns False if the pair is
-    not approaching (nothing is done).
+    end (inelastic collapse; at e = 0 after its first contact).
+    """
+    if speed < v_el:
+        rest_acc[row, 3] += 1.0
+        return 1.0
+    if scale == 0.0:
+        e = e0
+    else:
+        e = max(e0 * math.exp(-scale / speed), MIN_EVENT_RESTITUTION)
+    rest_acc[row, 0] += 1.0
+    rest_acc[row, 1] += e
+    rest_acc[row, 2] += e * e
+    nbins = rest_hist.shape[1]
+    rest_hist[row, min(int(e * nbins), nbins - 1)] += 1.0
+    return e
+
+
+@numba.njit(cache=True)
+def _collide_pair(pos, vel, mass, radii, i, j, e, beta_visc, v_el, gam, lx, ly, lz, offset_t, periodic_y,
+                  virial, rest_acc, rest_hist):
+    """Hard-sphere rebound of i and j at contact (corrected eq 3-40); adds r (x) J to virial (3,3).
+
+    The restitution is ``impact_restitution`` of the normal relative speed before the impact,
+    with e the constant restitution (or e_max) and the impact law's speed scale beta_visc a*^2/m*
+    (beta_visc = 6 pi mu beta; 0: constant e).  Returns False if the pair is not approaching
+    (nothing is done).
     """
     rx, ry, rz, n = _image(pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1], pos[j, 2] - pos[i, 2],
                            lx, ly, lz, offset_t, periodic_y)
@@ -306,8 +413,11 @@ def _collide_pair(pos, vel, mass, i, j, e, v_el, gam, lx, ly, lz, offset_t, peri
     if gn >= 0.0:
         return False
     mu = mass[i] * mass[j] / (mass[i] + mass[j])
-    if -gn < v_el:
-        e = 1.0
+    scale = 0.0
+    if beta_visc != 0.0:
+        a_red = radii[i] * radii[j] / (radii[i] + radii[j])
+        scale = beta_visc * a_red * a_red / mu
+    e = impact_restitution(-gn, e, scale, v_el, rest_acc, rest_hist, 0)
     jn = -(1.0 + e) * mu * gn  # impulse on j along +k (> 0)
     jx, jy, jz = jn * kx, jn * ky, jn * kz
     vel[j, 0] += jx / mass[j]
@@ -326,15 +436,18 @@ def _collide_pair(pos, vel, mass, i, j, e, v_el, gam, lx, ly, lz, offset_t, peri
 
 @numba.njit(cache=True)
 def step_kernel(pos, vel, radii, mass, nb, nb_count, dt, inv_tau, gam,
-                 lx, ly, lz, offset0, walls, e_pp, e_pw, v_el, path, disp, virial, wall_impulse,
-                 log_t, log_i, log_j, record, max_events):
+                 lx, ly, lz, offset0, walls, e_pp, e_pw, v_el, path, disp, nonaffine, virial, wall_impulse,
+                 log_t, log_i, log_j, record, max_events, beta_visc, rest_acc, rest_hist):
     """Advance all particles by dt with every collision in order; positions are wrapped at the end.
 
     nb (N, cap), nb_count (N,): each particle's candidate partners (a symmetric list,
-    ``dps_lists``).  pos, vel (N,3) in place; path (N,) gains peculiar path-length bounds, disp (N,3) the unwrapped
-    displacements; virial (3,3) gains sum r (x) J, wall_impulse (2,3) the impulses given to the
-    walls.  Returns (collisions, wall collisions, log arrays, log size, status) with status 0 ok,
-    1 too many events.
+    ``dps_lists``).  inv_tau (N,): each sphere's 1/tau_p (0: no drag).  pos, vel (N,3) in place; path (N,)
+    gains peculiar path-length bounds, disp (N,3) the unwrapped displacements, nonaffine (N,) the
+    x-displacements relative to the fluid (``_advance``); virial (3,3) gains sum r (x) J, wall_impulse (2,3) the impulses given to the
+    walls.  beta_visc = 6 pi mu beta of the impact-velocity restitution (eq 3-100; 0: constant
+    e_pp, e_pw), whose impacts are counted in rest_acc (2,4) and rest_hist (2,K)
+    (``impact_restitution``).  Returns (collisions, wall collisions, log arrays, log size,
+    status) with status 0 ok, 1 too many events.
     """
     n = pos.shape[0]
     yc = 0.5 * ly
@@ -350,16 +463,20 @@ def step_kernel(pos, vel, radii, mass, nb, nb_count, dt, inv_tau, gam,
             j = nb[i, k]
             if j < i:
                 continue  # each pair once, as (i, j) with i < j
-            rx, ry, rz, gx, gy, gz = _relative(pos, vel, loc_t, i, j, 0.0, inv_tau, gam, yc,
-                                               lx, ly, lz, offset0, periodic_y)
-            tc = _first_contact(rx, ry, rz, gx, gy, gz, radii[i] + radii[j], dt, inv_tau, gam)
+            if inv_tau[i] == inv_tau[j]:  # as in _predict_partners
+                rx, ry, rz, gx, gy, gz = _relative(pos, vel, loc_t, i, j, 0.0, inv_tau, gam, yc,
+                                                   lx, ly, lz, offset0, periodic_y)
+                tc = _first_contact(rx, ry, rz, gx, gy, gz, radii[i] + radii[j], dt, inv_tau[i], gam)
+            else:
+                tc = _first_contact_paths(pos, vel, loc_t, i, j, 0.0, radii[i] + radii[j], dt, inv_tau, gam, yc,
+                                          lx, ly, lz, offset0, periodic_y)
             if tc <= dt:
                 if size == ht.size:
                     ht, hp = _heap_grow(ht, hp)
                 size = _heap_push(ht, hp, size, tc, i, j, 0, 0)
     if walls:
         for p in range(n):
-            tw, wall = _wall_contact(pos[p, 1], vel[p, 1], radii[p], ly, dt, inv_tau)
+            tw, wall = _wall_contact(pos[p, 1], vel[p, 1], radii[p], ly, dt, inv_tau[p])
             if tw <= dt:
                 if size == ht.size:
                     ht, hp = _heap_grow(ht, hp)
@@ -377,17 +494,20 @@ def step_kernel(pos, vel, radii, mass, nb, nb_count, dt, inv_tau, gam,
         if events > max_events:
             status = 1
             break
-        _advance(pos, vel, loc_t, path, disp, i, t, inv_tau, gam, yc)
+        _advance(pos, vel, loc_t, path, disp, nonaffine, i, t, inv_tau, gam, yc)
         if j >= 0:
-            _advance(pos, vel, loc_t, path, disp, j, t, inv_tau, gam, yc)
-            if not _collide_pair(pos, vel, mass, i, j, e_pp, v_el, gam, lx, ly, lz,
-                                 offset0 + gam * ly * t, periodic_y, virial):
+            _advance(pos, vel, loc_t, path, disp, nonaffine, j, t, inv_tau, gam, yc)
+            if not _collide_pair(pos, vel, mass, radii, i, j, e_pp, beta_visc, v_el, gam, lx, ly, lz,
+                                 offset0 + gam * ly * t, periodic_y, virial, rest_acc, rest_hist):
                 continue
             cnt[j] += 1
             ncoll += 1
         else:
             w = -1 - j
-            dv = -(1.0 + (e_pw if abs(vel[i, 1]) >= v_el else 1.0)) * vel[i, 1]
+            # the walls move along x only: the impact speed is |v_y|; a* = a, m* = m (eq 3-101)
+            e_w = impact_restitution(abs(vel[i, 1]), e_pw, beta_visc * radii[i] * radii[i] / mass[i], v_el,
+                                     rest_acc, rest_hist, 1)
+            dv = -(1.0 + e_w) * vel[i, 1]
             vel[i, 1] += dv
             wall_impulse[w, 1] -= mass[i] * dv
             nwall += 1
@@ -409,7 +529,7 @@ def step_kernel(pos, vel, radii, mass, nb, nb_count, dt, inv_tau, gam,
                                              inv_tau, gam, yc, lx, ly, lz, offset0, periodic_y, walls,
                                              ht, hp, size)
     for p in range(n):
-        _advance(pos, vel, loc_t, path, disp, p, dt, inv_tau, gam, yc)
+        _advance(pos, vel, loc_t, path, disp, nonaffine, p, dt, inv_tau, gam, yc)
     _wrap_all(pos, vel, lx, ly, lz, offset0 + gam * ly * dt, gam, periodic_y)
     return ncoll, nwall, log_t, log_i, log_j, nlog, status
 

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import dps
+from . import dps, dps_species
+from .restitution import parse_restitution
 from .backends import model_description
 from .output import progress, save_npz_atomic, write_json_atomic
 from .scene_checks import checkpoint_identity
@@ -29,15 +30,21 @@ def run_dps_scene(scene, state, out: Path, resume: bool = False) -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     domain = scene.domain()
+    law = parse_restitution(scene.model["restitution"])
     cfg = dps.config_from_parameters(
         scene.shear_rate, stokes_number=scene.model.get("stokes_number"),
-        relaxation_time=scene.model.get("relaxation_time"), restitution=scene.model["restitution"],
+        relaxation_time=scene.model.get("relaxation_time"), restitution=law.e_max,
         dt=scene.time.get("dt"),
     )
     cfg.warmup = float(scene.time.get("warmup", 0.0))
-    a_mean = float(np.mean(state.radii))
+    cfg.impact_beta = law.beta
+    # tau_p of the model refers to species 0; each species' tau_p scales as a^2 (``dps_species``)
+    a_ref = dps_species.reference_radius(state.species, state.radii)
     cfg = dataclasses.replace(
-        cfg, particle_density=dps.particle_density_from_relaxation_time(cfg.relaxation_time, scene.viscosity, a_mean)
+        cfg, particle_density=dps.particle_density_from_relaxation_time(cfg.relaxation_time, scene.viscosity, a_ref),
+        relaxation_times=dps_species.scene_relaxation_times((scene.random or {}).get("species"), state.species,
+                                                            state.radii, cfg.relaxation_time),
+        viscosity=scene.viscosity,
     )
     ckpt = out / "checkpoint.npz"
     traj = TrajectoryWriter(out / "trajectory.xyz") if scene.output["trajectory"] else None
@@ -61,9 +68,9 @@ def run_dps_scene(scene, state, out: Path, resume: bool = False) -> dict:
     t0 = time.perf_counter()
 
     def snapshot(ds: dps.DPSState) -> dict:
-        stats = dps.statistics(ds, domain, state.radii, cfg)
-        model = {**model_description(scene), "relaxation_time": cfg.relaxation_time,
-                 "particle_density": cfg.particle_density}
+        stats = dps.statistics(ds, domain, state.radii, cfg, state.species)
+        model = {**model_description(scene), "relaxation_time": cfg.relaxation_time, "reference_radius": a_ref,
+                 "particle_density": cfg.particle_density, "restitution_law": dataclasses.asdict(law)}
         timing = {**run_timing(0.0, time.perf_counter() - t0, ds.step, None), "dt": ds.dt}
         solver = {"backend": "dps", "event_driven": True, "dt": ds.dt, "collisions": ds.n_collisions,
                   "wall_collisions": ds.n_wall_collisions}

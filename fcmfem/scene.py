@@ -26,6 +26,8 @@ import numpy as np
 
 from . import defaults
 from .placement import PHI_MAX_RANDOM
+from .dps_species import check_species_relaxation
+from .restitution import restitution_problems
 from .scene_checks import (MAX_SCENE_BYTES, MAX_TEMPERATURE, VISCOSITY_RANGE, SceneError, check_auto, check_box_mesh, check_name,
                            check_petsc_values, check_resolution, memory_problems, named_radii, particle_memory_problems,
                            random_count)
@@ -81,7 +83,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any]]] = {
         "lubrication": ("table", None),
         "stokes_number": ("float+", None),
         "relaxation_time": ("float+", None),
-        "restitution": ("float0+", 1.0),
+        "restitution": ("any", 1.0),  # dps: e, or a law table (fcmfem.restitution.restitution_problems)
         "auto": ("bool", False),  # fcm: the cheapest model and resolution within model.accuracy (fcmfem.auto)
         "accuracy": ("float+", 1e-2),  # relative error of the particle velocities auto may accept
     },
@@ -405,6 +407,7 @@ def parse_scene(table: dict, source: Path | None = None) -> Scene:
         radius = np.zeros(0)
 
     _check_model(mod, dom, torque, problems)
+    problems += check_species_relaxation(random, mod)
     check_auto(mod, table.get("model") if isinstance(table.get("model"), dict) else {}, problems)
     if mod.get("kind") == "dps" and (force is not None or torque is not None):
         problems.append("particles.force and particles.torque apply to model.kind = \"fcm\"; the DPS has drag "
@@ -567,7 +570,7 @@ def _check_random(rnd: dict, par: dict, table_particles: dict, problems: list[st
             problems.append("particles.random.species must be a list of {radius = ..., volume_fraction = ...} tables")
             return
         for k, s in enumerate(sp):
-            extra = set(s) - {"radius", "volume_fraction", "count", "force", "torque"}
+            extra = set(s) - {"radius", "volume_fraction", "count", "force", "torque", "relaxation_time"}
             for key in ("force", "torque"):
                 if key in s and _array([s[key]], (-1, 3), f"particles.random.species[{k}].{key}", problems) is None:
                     pass  # _array has reported it
@@ -627,6 +630,7 @@ def _check_fraction(rnd: dict, radius, size: np.ndarray | None, vol: float, prob
 
 
 def _check_model(mod: dict, dom: dict, torque, problems: list[str]) -> None:
+    problems += restitution_problems(mod.get("restitution", 1.0))
     if mod.get("kind") == "dps":
         if mod.get("stokes_number") is None and mod.get("relaxation_time") is None:
             problems.append("model: dps needs stokes_number (with domain.shear_rate != 0) or relaxation_time")
@@ -634,8 +638,6 @@ def _check_model(mod: dict, dom: dict, torque, problems: list[str]) -> None:
             problems.append("model: give stokes_number or relaxation_time, not both")
         if mod.get("stokes_number") is not None and dom.get("shear_rate", 0.0) == 0.0:
             problems.append("model.stokes_number needs domain.shear_rate != 0 (St = shear_rate*tau_p); use relaxation_time")
-        if mod.get("restitution", 1.0) > 1.0:
-            problems.append(f"model.restitution = {mod['restitution']}: must lie in [0, 1] (0: perfectly inelastic)")
     else:
         for key in ("repulsion", "lubrication"):
             rng = (mod.get(key) or {}).get("range")

@@ -275,26 +275,35 @@ def quenched_temperature(St: float, phi: float) -> float:
     return 128.0 / (945.0 * math.pi) * St**3 * phi * (1.0 + 9.0 * math.pi / (16.0 * St) + 4.5 / St**2)
 
 
-def transition_coefficients(St: float, phi: float) -> np.ndarray:
+def transition_coefficients(St: float, phi: float, quenched_factor: float = 2.0) -> np.ndarray:
     """Coefficients (d0, d1, d2, d3, d4) of the transition equation in s = sqrt(T)/(gamma a) (eq 3-54).
 
     d0 s^4 + d1 s^3 + d2 s^2 + d3 s + d4 = 0 with the constant eta = 24/(5 sqrt(pi)).
-    As printed: its constant term d4 / 6 is the printed quenched temperature, half the derived
-    one (``quenched_kinetic_stress``); the equation has not been re-derived with the factor.
+
+    Derivation (checked with sympy): eq 3-53 writes each T_ii as an ignited part, linear in T
+    with the factor eta s St phi / alpha, plus the quenched source of eq 3-52 with 1/tau_p
+    replaced by the drag and the ignited collisions together, alpha = 1 + eta s St phi;
+    3 T = T11 + T22 + T33, times alpha^3 / 3937.5 pi^2, is the quartic.  With the quenched
+    source as printed (quenched_factor = 1) this gives exactly the printed d0..d4.  The
+    quenched source derived in ``quenched_kinetic_stress`` is twice the printed one, which
+    doubles every term it brings: the St^3 phi^3 term of d2, and d3 and d4 entirely; d0, d1 and
+    the -6 of d2 (drag and ignited collisions) are unchanged.  quenched_factor = 2 (default) is
+    that corrected equation, 1 the printed one.
     """
     eta = 24.0 / (5.0 * math.sqrt(math.pi))
     c = 576.0 / (315.0 * math.pi)
+    q = float(quenched_factor)
     d0 = -6.0 * eta**2 * St**2 * phi**2
     d1 = eta * (St**3 * phi - 12.0 * St * phi)
-    d2 = c * eta**2 * St**3 * phi**3 - 6.0
-    d3 = 2.0 * eta * (c * St**2 * phi**2 + 4.0 / 35.0 * St**3 * phi**2)
-    d4 = 128.0 / (315.0 * math.pi) * St**3 * phi + 8.0 / 35.0 * St**2 * phi + c * St * phi
+    d2 = q * c * eta**2 * St**3 * phi**3 - 6.0
+    d3 = q * 2.0 * eta * (c * St**2 * phi**2 + 4.0 / 35.0 * St**3 * phi**2)
+    d4 = q * (128.0 / (315.0 * math.pi) * St**3 * phi + 8.0 / 35.0 * St**2 * phi + c * St * phi)
     return np.array([d0, d1, d2, d3, d4])
 
 
-def transition_roots(St: float, phi: float) -> np.ndarray:
-    """Real positive roots of eq 3-54 as T/(gamma a)^2, ascending."""
-    return _positive_real_roots(transition_coefficients(St, phi)) ** 2
+def transition_roots(St: float, phi: float, quenched_factor: float = 2.0) -> np.ndarray:
+    """Real positive roots of eq 3-54 (``transition_coefficients``) as T/(gamma a)^2, ascending."""
+    return _positive_real_roots(transition_coefficients(St, phi, quenched_factor)) ** 2
 
 
 # ----------------------------------------------------------------------------------------
@@ -374,6 +383,41 @@ def collisional_normal_stress(T: float, phi: float, lam: float, e: float = 1.0, 
 def isotropic_self_diffusivity(T: float, tau_p: float, tau_c: float, e: float = 1.0) -> float:
     """Lavieville et al. D_iso = [1/tau_p + (1+e)/(3 tau_c)]^-1 T (eq 3-94)."""
     return T / (1.0 / tau_p + (1.0 + e) / (3.0 * tau_c))
+
+
+def diffusion_frequency_matrix(tau_p: float, tau_c: float, phi: float, shear_rate: float,
+                               e: float = 1.0, g0: float | None = None) -> np.ndarray:
+    """The frequency tensor A_ik of eq 3-90 in simple shear u = gamma y e_x (eq 3-91), shape (3,3).
+
+    A = [[phi_a, phi_c, 0], [phi_b, phi_a, 0], [0, 0, phi_a]] with phi_a = 1/tau_p + (1+e)/(3 tau_c),
+    phi_b = -(8/5) phi g0 (1+e)/2 gamma, phi_c = (1 - (8/5) phi g0 (1+e)/2) gamma.  From eq 3-90:
+    dU_1/dx_2 = gamma puts gamma in A_12, and the collisional term (24/5) phi g0 (1+e)/2 gamma
+    Pi_i1k2 is nonzero for (i,k) = (1,2), (2,1) only, with Pi_1122 = Pi_2112 = 1/3: phi_b and phi_c
+    as printed.  tau_p = inf: no drag.
+    """
+    g = g0_carnahan_starling(phi) if g0 is None else g0
+    coll = 1.6 * phi * g * 0.5 * (1.0 + e)
+    phi_a = (0.0 if math.isinf(tau_p) else 1.0 / tau_p) + (1.0 + e) / (3.0 * tau_c)
+    return np.array([[phi_a, (1.0 - coll) * shear_rate, 0.0], [-coll * shear_rate, phi_a, 0.0], [0.0, 0.0, phi_a]])
+
+
+def diffusion_tensor(Tij: np.ndarray, tau_p: float, tau_c: float, phi: float, shear_rate: float,
+                     e: float = 1.0, g0: float | None = None) -> np.ndarray:
+    """Self-diffusion tensor D = A^-1 T (eqs 3-89, 3-92), shape (3,3), by the closed-form block inverse.
+
+    D11 = (phi_a T11 - phi_c T12)/det, D22 = (phi_a T22 - phi_b T12)/det (eq 3-93),
+    D12 = (phi_a T12 - phi_c T22)/det, D21 = (phi_a T12 - phi_b T11)/det, D33 = T33/phi_a, with
+    det = phi_a^2 - phi_b phi_c (``diffusion_frequency_matrix``).  D is not symmetric (a Fickian
+    flux law); tracer dispersion measures its symmetric part.  Tij (3,3) with T13 = T23 = 0.
+    """
+    A = diffusion_frequency_matrix(tau_p, tau_c, phi, shear_rate, e, g0)
+    a, c, b = A[0, 0], A[0, 1], A[1, 0]
+    det = a * a - b * c
+    if det == 0.0:
+        raise ValueError("eq 3-92: phi_a^2 - phi_b phi_c = 0, the frequency tensor is singular")
+    T = np.asarray(Tij, dtype=float)
+    inv = np.array([[a, -c, 0.0], [-b, a, 0.0], [0.0, 0.0, det / a]]) / det
+    return inv @ np.array([[T[0, 0], T[0, 1], 0.0], [T[0, 1], T[1, 1], 0.0], [0.0, 0.0, T[2, 2]]])
 
 
 # ----------------------------------------------------------------------------------------

@@ -17,9 +17,10 @@ PACKAGE = Path(__file__).resolve().parent.parent / "fcmfem"
 #: Bottom first.  A module may import any module of a strictly lower layer.  Package
 #: ``__init__`` files re-export their own children and are listed with them.
 LAYERS: list[list[str]] = [
-    ["defaults", "output", "theory", "trajectory"],                    # closed forms, file output
+    ["defaults", "output", "theory", "trajectory", "restitution"],     # closed forms, file output
+    ["particulate_viscosity"],                                         # closed forms built on theory
     ["cells", "spectral_kernels"],                                     # numba kernels on plain arrays
-    ["domains", "vessels", "dps_kernels", "dps_lists", "encounters"],                           # boxes; pipe, annulus, mesh
+    ["domains", "vessels", "dps_kernels", "dps_lists", "encounters", "dps_species"],  # boxes, shapes, DPS kernels
     ["particles"],
     ["placement"],
     ["forcing"],                                                       # Gaussian envelopes, eq 2-6, 2-9
@@ -40,6 +41,8 @@ LAYERS: list[list[str]] = [
     ["stats.estimators", "stats.pairs", "stats.diffusion", "stats.viscosity", "stats.sums", "stats.vessel"],
     ["stats.accumulator"],
     ["stats"],
+    ["dps_diffusion"],                                                 # D11, D12 and per-species DPS statistics
+    ["dps_stats"],                                                     # a DPS run's samples and statistics
     ["dynamics", "dps"],                                               # the integrators
     ["scene_domains", "scene_checks"],                                 # the [domain] table; checks
     ["scene"],

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from fcmfem import dps, dps_kernels, theory
+from fcmfem import dps, dps_kernels, dps_stats, theory
 from fcmfem.particles import CouetteSlab, Particles, PeriodicBox, overlaps, wall_violations
 from fcmfem.placement import random_positions
 from validation import check_close
@@ -381,8 +381,8 @@ def test_config_from_parameters_validates():
 
 def test_self_diffusivity_detects_diffusive_regime():
     t = np.linspace(0.1, 10, 50)
-    assert dps.self_diffusivity(t, 2 * 0.7 * t) == pytest.approx(0.7)
-    assert dps.self_diffusivity(t, 3.0 * t**2) is None  # ballistic
+    assert dps_stats.self_diffusivity(t, 2 * 0.7 * t) == pytest.approx(0.7)
+    assert dps_stats.self_diffusivity(t, 3.0 * t**2) is None  # ballistic
 
 
 def test_trajectory_does_not_depend_on_the_time_step():

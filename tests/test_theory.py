@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.optimize import brentq
 
 from fcmfem import theory
 from validation import check_close  # noqa: E402
@@ -102,14 +103,51 @@ def test_quenched_state_consistency():
         assert Tij[0, 1] < 0
 
 
+def transition_temperatures_unreduced(St: float, phi: float, q: float) -> np.ndarray:
+    """Roots T/(gamma a)^2 of 3 T = T11 + T22 + T33 with the T_ii of eq 3-53 written out here
+    (quenched sources times q), found by a sign scan and bisection: independent of the quartic."""
+    eta = 24.0 / (5.0 * math.sqrt(math.pi))
+
+    def excess(s):
+        al = 1.0 + eta * s * St * phi
+        ign = eta * s * St * phi / al
+        t = s * s
+        t11 = (ign + eta * s * St**3 * phi / (2 * al**3)) * t + q * (64 / (315 * math.pi) * St**3 * phi / al**3
+                                                                    + 4 / 35 * St**2 * phi / al**2
+                                                                    + 128 / (315 * math.pi) * St * phi / al)
+        t22 = ign * t + q * 128 / (315 * math.pi) * St * phi / al
+        t33 = ign * t + q * 32 / (315 * math.pi) * St * phi / al
+        return t11 + t22 + t33 - 3 * t
+
+    s = np.geomspace(1e-6, 1e4, 200001)
+    f = np.array([excess(x) for x in s])
+    roots = [brentq(excess, s[k], s[k + 1], xtol=1e-14) for k in np.flatnonzero(np.sign(f[:-1]) != np.sign(f[1:]))]
+    return np.array(roots) ** 2
+
+
+@pytest.mark.parametrize("St, phi", [(1.0, 0.05), (3.0, 0.02), (10.0, 0.01), (2.0, 0.2)])
+@pytest.mark.parametrize("q", [1.0, 2.0])
+def test_transition_quartic_solves_its_moment_equations(St, phi, q):
+    """eq 3-54's roots are those of the superposed moment equations 3-53 it reduces (printed
+    quenched source q = 1, corrected q = 2); tolerance: bisection to 1e-14 in s, polynomial roots
+    to ~1e-10 relative."""
+    want = transition_temperatures_unreduced(St, phi, q)
+    got = theory.transition_roots(St, phi, quenched_factor=q)
+    assert got.size == want.size
+    np.testing.assert_allclose(got, want, rtol=1e-8)
+
+
 def test_transition_selects_quenched_and_ignited_limits():
     """eq 3-54 at low St phi has a root near the quenched state; at high agitation near the ignited one.
 
-    Eq 3-54 is the thesis's, built on the printed quenched source, which is half the derived one
-    (``theory.quenched_kinetic_stress``): its quenched root is half the corrected temperature.
+    With the corrected quenched source the low root is the corrected quenched temperature
+    (within 5%: the ignited collisions' share alpha - 1 = eta s St phi ~ 0.03 here); the printed
+    equation's is half of it.
     """
     lo = theory.transition_roots(1.0, 0.05)
-    assert lo[0] == pytest.approx(0.5 * theory.quenched_temperature(1.0, 0.05), rel=0.05)
+    assert lo[0] == pytest.approx(theory.quenched_temperature(1.0, 0.05), rel=0.05)
+    assert theory.transition_roots(1.0, 0.05, quenched_factor=1.0)[0] == pytest.approx(
+        0.5 * theory.quenched_temperature(1.0, 0.05), rel=0.05)
     hi = theory.transition_roots(10.0, 0.01)
     assert hi[-1] == pytest.approx(theory.ignited_temperature(10.0, 0.01), rel=0.1)
 

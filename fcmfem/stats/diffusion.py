@@ -118,7 +118,7 @@ def diffusive_regime(t: np.ndarray, msd: np.ndarray, tol: float = 0.15, window: 
     return slice(int(begin), int(idx[-1]) + 1)
 
 
-# D22/D33 of every run: FCM (SuspensionStatistics) and DPS (dps.self_diffusivity)
+# D22/D33 of every run: FCM (SuspensionStatistics) and DPS (dps_stats.self_diffusivity)
 def diffusivity(t: np.ndarray, msd: np.ndarray, tol: float = 0.15, window: float = 2.0,
                 min_span: float = 2.0) -> float | None:
     """D = (1/2) d msd / dt in the detected diffusive regime (eq 2-42, dimensional), or None."""
