@@ -454,8 +454,8 @@ def simulate(
         while True:
             virial = np.zeros((3, 3))
             wall_imp = np.zeros((2, 3))
-            rest_acc = np.zeros_like(state.stats_restitution)
-            rest_hist = np.zeros_like(state.stats_restitution_hist)
+            rest_acc = np.zeros(state.stats_restitution.shape)
+            rest_hist = np.zeros(state.stats_restitution_hist.shape)
             ncoll, nwall, log_t, log_i, log_j, nlog, status = step_kernel(
                 state.positions, state.velocities, radii, masses, lists.nb, lists.count,
                 state.dt, inv_tau, gam, lx, ly, lz, state.offset, walls, e_pp, e_pw, v_el,

@@ -48,15 +48,23 @@ def _flight_factors(t, inv_tau):
 
 
 @numba.njit(cache=True)
-def flight(x0, y0, z0, vx0, vy0, vz0, t, inv_tau, gam, yc):
-    """State after an exact drag flight of duration t in u = gam (y - yc) e_x: (x, y, z, vx, vy, vz)."""
+def flight_and_slip(x0, y0, z0, vx0, vy0, vz0, t, inv_tau, gam, yc):
+    """State after an exact drag flight of duration t in u = gam (y - yc) e_x, (x, y, z, vx, vy, vz),
+    and the flight's x-displacement relative to the fluid int (v_x - u(y)) dt = w0 t phi1 - gam vy0 t^2 psi."""
     e, s1, s2, s3 = _flight_factors(t, inv_tau)
     w0 = vx0 - gam * (y0 - yc)
     y = y0 + vy0 * s1
     z = z0 + vz0 * s1
     x = x0 + gam * ((y0 - yc) * t + vy0 * s2) + w0 * s1 - gam * vy0 * s3
     vx = gam * (y - yc) + e * (w0 - gam * vy0 * t)
-    return x, y, z, vx, vy0 * e, vz0 * e
+    return x, y, z, vx, vy0 * e, vz0 * e, w0 * s1 - gam * vy0 * s3
+
+
+@numba.njit(cache=True)
+def flight(x0, y0, z0, vx0, vy0, vz0, t, inv_tau, gam, yc):
+    """State after an exact drag flight of duration t in u = gam (y - yc) e_x: (x, y, z, vx, vy, vz)."""
+    x, y, z, vx, vy, vz, _ = flight_and_slip(x0, y0, z0, vx0, vy0, vz0, t, inv_tau, gam, yc)
+    return x, y, z, vx, vy, vz
 
 
 @numba.njit(cache=True)
@@ -85,10 +93,9 @@ def _advance(pos, vel, loc_t, path, disp, nonaffine, p, t, inv_tau, gam, yc):
         return
     w0 = vel[p, 0] - gam * (pos[p, 1] - yc)
     path[p] += _peculiar_path_bound(vel[p, 1], w0, vel[p, 2], dt, gam)
-    x, y, z, vx, vy, vz = flight(pos[p, 0], pos[p, 1], pos[p, 2], vel[p, 0], vel[p, 1], vel[p, 2],
-                                  dt, inv_tau[p], gam, yc)
-    _, s1, _, s3 = _flight_factors(dt, inv_tau[p])
-    nonaffine[p] += w0 * s1 - gam * vel[p, 1] * s3
+    x, y, z, vx, vy, vz, slip = flight_and_slip(pos[p, 0], pos[p, 1], pos[p, 2], vel[p, 0], vel[p, 1], vel[p, 2],
+                                                 dt, inv_tau[p], gam, yc)
+    nonaffine[p] += slip
     disp[p, 0] += x - pos[p, 0]
     disp[p, 1] += y - pos[p, 1]
     disp[p, 2] += z - pos[p, 2]
