@@ -266,6 +266,26 @@ def auto_rows(d: dict) -> list[dict]:
                 f"{r['full_s']:.1f} -> {r['auto_s']:.1f} s with the pilot") for r in d["rows"]]
 
 
+def dynamic_rows(d: dict) -> list[dict]:
+    """The dynamic study (phi = 10%): each group's mean +- standard error over its seeds against the
+    thesis's tables 2-2/2-3, reported (one box per group; the thesis's box is larger)."""
+    thesis = d["thesis"]
+    pairs = [("sqrt_T22", thesis["sqrt_T22"], "table 2-3 sqrt(T22)"), ("M2", thesis["M2"], "table 2-3 M2"),
+             ("T_c1_R22", thesis["T_c1"], "table 2-2 T_c1"), ("T_L2_to_8.8", thesis["T_L"], "table 2-2 T_L"),
+             ("D22_R_to_8.8", thesis["D22"], "tables 2-2/2-3 T22 T_L"), ("D22_msd_late", thesis["D22"],
+                                                                        "tables 2-2/2-3 T22 T_L"),
+             ("D33_R_to_8.8", None, "")]
+    out = []
+    for name, g in d["groups"].items():
+        for key, ref, what in pairs:
+            s = g["summary"][key]
+            err = f" +- {s['stderr']:.2g} (standard error of {g['members']} seeds)" if s["stderr"] else " (one run)"
+            out.append(row(f"dynamic FCM study, phi = 0.1, {name} ({g['particles']} spheres, {g['strain_units']:.0f} "
+                           f"strain units): {key}", f"thesis {what}" if ref is not None else "reported",
+                           s["mean"], ref, "reported" + err, None, source="benchmarks/dynamic_seeds.py"))
+    return out
+
+
 @dataclass
 class Study:
     """A benchmark command whose data file the report reads (``minutes``: its run time here)."""
@@ -301,6 +321,8 @@ STUDIES = [
     Study("rigidity", ["benchmarks/rigidity_study.py"], "rigidity.json", rigidity_rows, ["rigidity_iterations.png"],
           "suspensions.md", 30),
     Study("auto", ["benchmarks/auto_study.py"], "auto.json", auto_rows, [], "validation.md", 10),
+    Study("dynamic-seeds", ["benchmarks/dynamic_seeds.py", "--run"], "dynamic_seeds.json", dynamic_rows,
+          ["dynamic_seeds.png"], "suspensions.md", 90),
     Study("couette", ["benchmarks/couette_study.py"], "couette_study.json", couette_rows,
           ["couette_profiles.png", "couette_flow_midplane.png"], "couette.md", 30),
 ]

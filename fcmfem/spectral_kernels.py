@@ -113,52 +113,42 @@ def tile_lists(index, count, rows, nx, ny, tx, ty):
     Returns tile_start (T+1,) and tile_particles (E,): the particles of tile t are
     tile_particles[tile_start[t]:tile_start[t+1]], in increasing (kernel) order.  Also
     particle_start (N+1,) and particle_entries (E,): the entries q (positions in tile_particles)
-    of particle p, in increasing tile order, which fix the order the filter adds a particle's
-    per-tile sums in.
+    of particle p, in the order its rows first reach each tile, which fixes the order the
+    filter adds a particle's per-tile sums in.
     """
     nty = (ny + ty - 1) // ty
     ntiles = ((nx + tx - 1) // tx) * nty
     n = count.shape[0]
-    per_tile = np.zeros(ntiles, np.int64)
-    mark = np.full(ntiles, -1, np.int64)
-    for p in range(n):
-        for a in range(count[p, 0]):
-            for b in range(count[p, 1]):
-                if rows[p, a, b, ROW_K1] > rows[p, a, b, ROW_K0]:
-                    t = _tile_of(index, p, a, b, tx, ty, nty)
-                    if mark[t] != p:
-                        mark[t] = p
-                        per_tile[t] += 1
-    tile_start = np.zeros(ntiles + 1, np.int64)
-    for t in range(ntiles):
-        tile_start[t + 1] = tile_start[t] + per_tile[t]
-    fill = tile_start[:-1].copy()
-    tile_particles = np.zeros(tile_start[-1], np.int64)
-    entry_tile = np.zeros(tile_start[-1], np.int64)
-    mark[:] = -1
-    for p in range(n):
-        for a in range(count[p, 0]):
-            for b in range(count[p, 1]):
-                if rows[p, a, b, ROW_K1] > rows[p, a, b, ROW_K0]:
-                    t = _tile_of(index, p, a, b, tx, ty, nty)
-                    if mark[t] != p:
-                        mark[t] = p
-                        tile_particles[fill[t]] = p
-                        entry_tile[fill[t]] = t
-                        fill[t] += 1
-    # entries of each particle: a stable counting sort of the entries by particle
-    per_particle = np.zeros(n, np.int64)
-    for q in range(tile_particles.size):
-        per_particle[tile_particles[q]] += 1
+    # each particle's distinct tiles, in the order its rows reach them
     particle_start = np.zeros(n + 1, np.int64)
+    tiles = np.zeros(max(1, int(np.sum(count[:, 0] * count[:, 1]))), np.int64)
+    mark = np.full(ntiles, -1, np.int64)
+    m = 0
     for p in range(n):
-        particle_start[p + 1] = particle_start[p] + per_particle[p]
-    slot = particle_start[:-1].copy()
-    particle_entries = np.zeros(tile_particles.size, np.int64)
-    for q in range(tile_particles.size):  # q runs through the tiles in order
-        p = tile_particles[q]
-        particle_entries[slot[p]] = q
-        slot[p] += 1
+        for a in range(count[p, 0]):
+            for b in range(count[p, 1]):
+                if rows[p, a, b, ROW_K1] > rows[p, a, b, ROW_K0]:
+                    t = _tile_of(index, p, a, b, tx, ty, nty)
+                    if mark[t] != p:
+                        mark[t] = p
+                        tiles[m] = t
+                        m += 1
+        particle_start[p + 1] = m
+    # the same (particle, tile) pairs sorted by tile, particles in order within a tile
+    tile_start = np.zeros(ntiles + 1, np.int64)
+    for k in range(m):
+        tile_start[tiles[k] + 1] += 1
+    for t in range(ntiles):
+        tile_start[t + 1] += tile_start[t]
+    fill = tile_start[:-1].copy()
+    tile_particles = np.zeros(m, np.int64)
+    particle_entries = np.zeros(m, np.int64)
+    for p in range(n):
+        for k in range(particle_start[p], particle_start[p + 1]):
+            q = fill[tiles[k]]
+            fill[tiles[k]] += 1
+            tile_particles[q] = p
+            particle_entries[k] = q
     return tile_start, tile_particles, particle_start, particle_entries
 
 
@@ -364,7 +354,7 @@ def filter(tile_start, tile_particles, tile_shape, particle_start, particle_entr
     factors.  weight: the quadrature weight dx dy dz.
 
     Tiles run in parallel as in ``spread``, each summing the rows of its particles into one
-    entry per (tile, particle); the entries of a particle are then added in tile order, so the
+    entry per (tile, particle); the entries of a particle are then added in one fixed order, so the
     result does not depend on the thread count either.
     """
     nx, ny = u.shape[1], u.shape[2]

@@ -48,7 +48,7 @@ class Stencils:
         norm_m, norm_d: (N,) (2 pi sigma^2)^-3/2 and (2 pi sigma'^2)^-3/2.
         tile_shape: (tx, ty) grid columns per tile; tile_start, tile_particles: CSR lists of the
             particles reaching each tile; particle_start, particle_entries: each particle's
-            entries in tile_particles, in tile order (``spectral_kernels.tile_lists``).
+            entries in tile_particles, in a fixed order (``spectral_kernels.tile_lists``).
     """
 
     positions: np.ndarray

@@ -157,7 +157,7 @@ def test_solve_does_not_depend_on_the_thread_count():
     """One and two threads give bitwise the same grid and moments.
 
     Each grid point belongs to one tile and receives its terms in the particles' order; each
-    particle's per-tile filter sums are added in tile order.  Tiles of 4 x 4 columns here (a
+    particle's per-tile filter sums are added in one fixed order.  Tiles of 4 x 4 columns here (a
     grid of 32 x 28 x 24), so that a particle spans several and both threads get work.
     """
     if numba.config.NUMBA_NUM_THREADS < 2:
