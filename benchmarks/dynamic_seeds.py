@@ -13,12 +13,13 @@ Groups (each a list of ``--set`` overrides of the scene; ``--quick`` makes them 
 * ``seeds-200``: 200 spheres, box 20.3a, 48^3, dt = 0.02/gamma, 80 strain units, 6 seeds;
 * ``box-1000``: 1000 spheres, box 34.74a, 80^3 (the same a/dx), dt = 0.02, 100 strain units, one seed;
 * ``dt-0.01``: as seeds-200 at dt = 0.01 (below the AB4 limit of the barrier, ~0.017), 60 units, 2 seeds;
-* ``stiff-2x``: the barrier's force doubled, dt = 0.008 (its AB4 limit halves), 60 units, 2 seeds.
+* ``stiff-2x``: the barrier's force doubled, dt = 0.008 (its AB4 limit halves), 60 units, 2 seeds;
+* ``box-1000-dt-0.01``: the 1000-sphere box at dt = 0.01, 80 strain units, one seed.
 
     .venv/bin/python benchmarks/dynamic_seeds.py [--run] [--root out/dyn-seeds] [--quick]
 
-``--run`` runs the missing members (resuming killed ones) on one core each in turn, about 85
-minutes here in all; without it the script reads what is there.  Writes docs/data/dynamic_seeds.json
+``--run`` runs the missing members (resuming killed ones) on one core each in turn, about 2.5
+hours here in all; without it the script reads what is there.  Writes docs/data/dynamic_seeds.json
 and docs/img/dynamic_seeds.png (under --root with --quick).
 """
 
@@ -48,11 +49,14 @@ GROUPS = {
     "box-1000": ([5], ["particles.random.count=1000", "domain.size=[34.74,34.74,34.74]", "solver.grid=[80,80,80]",
                        "time.steps=5000", "output.every=8"]),
     "dt-0.01": ([21, 22], ["time.dt=0.01", "time.steps=6000", "output.every=16"]),
+    "box-1000-dt-0.01": ([5], ["particles.random.count=1000", "domain.size=[34.74,34.74,34.74]",
+                               "solver.grid=[80,80,80]", "time.dt=0.01", "time.steps=8000", "output.every=16"]),
     "stiff-2x": ([21, 22], ["model.repulsion={range=2.2, force=35.2}", "time.dt=0.008", "time.steps=7500",
                             "output.every=20"]),
 }
 #: Where each group's runs live under --root (the names the first runs were made with).
-FOLDERS = {"seeds-200": "seed-{seed}", "box-1000": "big-1000", "dt-0.01": "dt01-{seed}", "stiff-2x": "stiff-{seed}"}
+FOLDERS = {"seeds-200": "seed-{seed}", "box-1000": "big-1000", "dt-0.01": "dt01-{seed}", "stiff-2x": "stiff-{seed}",
+           "box-1000-dt-0.01": "big-1000-dt01"}
 #: Quantities tabulated, as (key, how to read it from dynamic_report.report).
 QUANTITIES = {
     "sqrt_T22": lambda r: r["sqrt_T22"],

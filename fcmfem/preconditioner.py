@@ -58,11 +58,31 @@ def self_response(radii: np.ndarray, viscosity: float) -> np.ndarray:
     return 1.0 / (20.0 / 3.0 * np.pi * viscosity * np.asarray(radii, dtype=float) ** 3)
 
 
+def _frame_tensor_part() -> np.ndarray:
+    """(Q, 5, 5) tensor part (B_a n).(B_b n) - (n.B_a n)(n.B_b n) of the integrand at the
+    quadrature's wave directions n, in the frame whose third axis is the pair's."""
+    sin = np.sqrt(1.0 - _COS**2)
+    n = np.stack([sin[:, None] * np.cos(_PHI)[None, :], sin[:, None] * np.sin(_PHI)[None, :],
+                  np.broadcast_to(_COS[:, None], (_COS.size, _PHI.size))], axis=-1).reshape(-1, 3)
+    u = np.einsum("aij,qj->qai", TRACELESS_BASIS, n)  # B_a n
+    nbn = np.einsum("qi,qai->qa", n, u)  # n . B_a n
+    return np.einsum("qai,qbi->qab", u, u) - nbn[:, :, None] * nbn[:, None, :]
+
+
+_TENSOR_PART = _frame_tensor_part()
+
+
 def pair_block(d: np.ndarray, radius_i: np.ndarray, radius_j: np.ndarray, viscosity: float) -> np.ndarray:
     """Off-diagonal rigidity blocks K(d) (P,5,5) of pairs at separations d (P,3) in unbounded fluid.
 
     K_ab = -E5_a at sphere i per unit stresslet coefficient c_b at sphere j (module docstring);
     symmetric, even in d.  radius_i, radius_j: (P,) radii (they set the dipole widths).
+
+    The integral is taken in each pair's frame (third axis along d), where the directions and
+    the tensor part are the same for every pair (``_TENSOR_PART``) and only the weights g(n.d)
+    depend on |d|; the block is then rotated to the lab: with R = (e1, e2, d/|d|), n = R n',
+    B_a n . B_b n = n' . (R^T B_a R)(R^T B_b R) n' and R^T B_a R = sum_c T_ac B_c,
+    T_ac = tr(B_c R^T B_a R) (the basis is orthonormal), so K = T K' T^T.
     """
     d = np.asarray(d, dtype=float).reshape(-1, 3)
     s2 = 0.5 * (dipole_sigma(np.asarray(radius_i, dtype=float)) ** 2 + dipole_sigma(np.asarray(radius_j, dtype=float)) ** 2)
@@ -70,20 +90,16 @@ def pair_block(d: np.ndarray, radius_i: np.ndarray, radius_j: np.ndarray, viscos
     r = np.linalg.norm(d, axis=1)
     axis = np.where(r[:, None] > 0.0, d / np.where(r > 0.0, r, 1.0)[:, None], np.array([0.0, 0.0, 1.0]))
     e1, e2 = _frame(axis)
-    sin = np.sqrt(1.0 - _COS**2)
-    # wave directions n (P, Q, 3) on the (cos theta, phi) grid about each pair's axis
-    n = (sin[:, None, None] * np.cos(_PHI)[None, :, None] * e1[:, None, None, :]
-         + sin[:, None, None] * np.sin(_PHI)[None, :, None] * e2[:, None, None, :]
-         + _COS[:, None, None] * axis[:, None, None, :])
-    n = n.reshape(d.shape[0], -1, 3)
     t = (r[:, None] * _COS[None, :])
     s = np.sqrt(s2)[:, None]
     g = np.sqrt(np.pi) / (4.0 * s**3) * (1.0 - t**2 / (2.0 * s**2)) * np.exp(-(t**2) / (4.0 * s**2))
     weight = (g * _COS_W[None, :])[:, :, None] * (2.0 * np.pi / _PHI.size)  # (P, ncos, 1)
     weight = np.broadcast_to(weight, (d.shape[0], _COS.size, _PHI.size)).reshape(d.shape[0], -1)
-    u = np.einsum("aij,pqj->pqai", TRACELESS_BASIS, n)  # B_a n
-    nbn = np.einsum("pqi,pqai->pqa", n, u)  # n . B_a n
-    k = np.einsum("pq,pqai,pqbi->pab", weight, u, u) - np.einsum("pq,pqa,pqb->pab", weight, nbn, nbn)
+    k_frame = (weight @ _TENSOR_PART.reshape(_TENSOR_PART.shape[0], -1)).reshape(-1, 5, 5)
+    rot = np.stack([e1, e2, axis], axis=2)  # (P, 3, 3), columns e1, e2, axis
+    turned = np.einsum("pki,akl,plj->paij", rot, TRACELESS_BASIS, rot)  # R^T B_a R
+    T = np.einsum("cij,paij->pac", TRACELESS_BASIS, turned)
+    k = T @ k_frame @ T.transpose(0, 2, 1)
     return k / (8.0 * np.pi**3 * viscosity)
 
 
