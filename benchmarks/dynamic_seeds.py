@@ -107,6 +107,40 @@ def group_summary(reports: list[dict]) -> dict:
     return out
 
 
+#: Rows of the docs table: (quantity key, label, thesis value or None).
+TABLE_ROWS = [("sqrt_T22", "sqrt(T22)", THESIS["sqrt_T22"]), ("T22", "T22", None), ("T33", "T33", None),
+              ("M2", "M2 at gamma t = 1", THESIS["M2"]), ("T_c1_R22", "T_c1 of R22", THESIS["T_c1"]),
+              ("T_L2_to_8.8", "T_L2 (R22 to 8.8)", THESIS["T_L"]), ("D22_R_to_8.8", "D22 = T22 T_L2 (to 8.8)", None),
+              ("D22_R_all_lags", "D22 (R22, all lags)", None), ("D22_msd_late", "D22 (MSD late slope)", None),
+              ("D33_R_to_8.8", "D33 = T33 T_L3 (to 8.8)", None), ("D33_msd_late", "D33 (MSD late slope)", None),
+              ("mu_eff", "mu_eff / mu", None)]
+MARKERS = ("<!-- dynamic-seeds-table -->", "<!-- /dynamic-seeds-table -->")
+
+
+def markdown_table(groups: dict) -> str:
+    """The docs table: one column per group (mean +- standard error over its seeds), the thesis's values."""
+    head = "| quantity (a, 1/gamma) | " + " | ".join(
+        f"{n}: {g['particles']} spheres, {g['members']} run{'s' if g['members'] > 1 else ''}, "
+        f"{g['strain_units']:.0f} strains" for n, g in groups.items()) + " | thesis |"
+    lines = [head, "|" + "---|" * (len(groups) + 2)]
+    for key, label, ref in TABLE_ROWS:
+        cells = []
+        for g in groups.values():
+            q = g["summary"][key]
+            cells.append(f"{q['mean']:.4g}" + (f" +- {q['stderr']:.2g}" if q["stderr"] is not None else ""))
+        if key == "D22_R_to_8.8":
+            ref = THESIS_D22
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {'' if ref is None else f'{ref:.4g}'} |")
+    return "\n".join(lines)
+
+
+def write_table(groups: dict, page: Path) -> None:
+    """Replace the table between MARKERS on the docs page."""
+    text = page.read_text()
+    a, b = text.index(MARKERS[0]), text.index(MARKERS[1])
+    page.write_text(text[:a + len(MARKERS[0])] + "\n" + markdown_table(groups) + "\n" + text[b:])
+
+
 def figure(groups: dict, path: Path) -> None:
     """D22 and D33 by each estimator, per group, with the seeds' standard errors."""
     import matplotlib
@@ -123,10 +157,11 @@ def figure(groups: dict, path: Path) -> None:
         ax.bar(x + k * width, [s[q]["mean"] for q in keys], width,
                yerr=[s[q]["stderr"] or 0.0 for q in keys], capsize=3, label=f"{name} ({g['members']} runs)")
     ax.axhline(THESIS_D22, color="k", ls=":", lw=1.0, label="thesis T22 T_L (D22)")
+    ax.set_ylim(0.0, max(ax.get_ylim()[1], 1.15 * THESIS_D22))
     ax.set_xticks(x + 0.4 - width / 2, [q.replace("_", " ") for q in keys], fontsize=8)
     ax.set_ylabel(r"$D / \gamma a^2$")
     ax.set_title("phi = 10%: self-diffusivities by estimator (bars: standard error over seeds)", fontsize=10)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper right", ncol=2)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
 
@@ -170,6 +205,8 @@ def main(argv=None) -> int:
     data_path.write_text(json.dumps(data, indent=1))
     if groups:
         figure(groups, image_path)
+        if not args.quick:
+            write_table(groups, ROOT / "docs" / "suspensions.md")
     print(f"wrote {data_path} and {image_path}")
     return 0
 
