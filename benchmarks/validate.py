@@ -255,7 +255,7 @@ def spectral_cost_rows(d: dict) -> list[dict]:
         out.append(row(f"spectral solve / bare FFTs in a user's fcmfem run, {r['particles']} spheres, "
                        f"{d['grid']}^3, {r['workers']} worker(s)", "3 rfftn + 3 irfftn of the grid, same run",
                        r["user_ratio"], 1.5, "<= 1.5 (the issue's target)", r["user_ratio"] <= 1.5,
-                       "not met: spreading and filtering cost about as much as the FFTs"))
+                       "not met: the FFTs, projection and stencils alone take ~1.36x the bare FFTs (docs/spectral.md)"))
     return out
 
 
