@@ -90,6 +90,17 @@ def start(state: Any) -> None:
     state.series_dispersion = np.zeros((0, 0, len(DISPERSION_MOMENTS)))
 
 
+def species_sums(species: np.ndarray, values: np.ndarray, n_species: int) -> np.ndarray:
+    """Column sums (S, K) of values (N, K) over the spheres of each species (N,) indices.
+
+    By bincount, not a (S, N) indicator matrix times values: that product went to the
+    multithreaded BLAS at every sample, and its spinning threads halved the speed of a whole
+    1000-sphere DPS run on this 2-core machine (30 strain units: 2.8-3.0 s, against 1.3-1.4 s).
+    """
+    return np.stack([np.bincount(species, weights=values[:, k], minlength=n_species)
+                     for k in range(values.shape[1])], axis=1)
+
+
 def accumulate(state: Any, vpp: np.ndarray, species: np.ndarray) -> None:
     """Add one sample: velocity fluctuations vpp (N,3) to each species' sums, and the species
     means of the dispersion moments (S,4) to ``series_dispersion``; species (N,) indices or None (one)."""
@@ -98,13 +109,12 @@ def accumulate(state: Any, vpp: np.ndarray, species: np.ndarray) -> None:
     n_species = int(species.max()) + 1
     if state.stats_species.shape[0] != n_species:
         state.stats_species = np.zeros((n_species, 12))
-    members = np.zeros((n_species, n))
-    members[species, np.arange(n)] = 1.0
-    counts = members.sum(axis=1)
-    state.stats_species += members @ np.hstack([vpp, (vpp[:, :, None] * vpp[:, None, :]).reshape(-1, 9)])
+    counts = np.bincount(species, minlength=n_species).astype(float)
+    state.stats_species += species_sums(species, np.hstack([vpp, (vpp[:, :, None] * vpp[:, None, :]).reshape(-1, 9)]),
+                                        n_species)
     d, xi = state.displacement, state.nonaffine
     moments = np.stack([d[:, 1] ** 2, d[:, 2] ** 2, xi**2, xi * d[:, 1]], axis=1)
-    means = (members @ moments) / np.maximum(counts, 1.0)[:, None]
+    means = species_sums(species, moments, n_species) / np.maximum(counts, 1.0)[:, None]
     series = state.series_dispersion
     if series.shape[1:] != means.shape:
         series = np.zeros((0,) + means.shape)
