@@ -160,16 +160,25 @@ def _first_contact(rx, ry, rz, gx, gy, gz, sigma, horizon, inv_tau, gam):
         d = _safe_step(x * x + y * y + z * z - s2, 2.0 * (x * ux + y * uy + z * uz), m, tol)
         if d == 0.0:
             return t
-        if d <= 1e-15 * horizon:
-            d = 1e-15 * horizon
-        t += d
+        t = _advanced(t, d, horizon)
         if t > horizon:
             return np.inf
-    # a near-grazing approach that did not converge: contact if it is (almost) there
     x, y, z, ux, uy, uz = flight(rx, ry, rz, gx, gy, gz, t, inv_tau, gam, 0.0)
-    if x * x + y * y + z * z - s2 < 1e-8 * s2 and x * ux + y * uy + z * uz < 0.0:
-        return t
-    return np.inf
+    return t if _grazing_contact(x, y, z, ux, uy, uz, s2) else np.inf
+
+
+@numba.njit(cache=True)
+def _advanced(t, d, horizon):
+    """t after a conservative-advancement step d, at least 1e-15 horizon so that a grazing
+    approach (d -> 0 without contact) still moves on."""
+    return t + max(d, 1e-15 * horizon)
+
+
+@numba.njit(cache=True)
+def _grazing_contact(x, y, z, ux, uy, uz, s2):
+    """After _MAX_ITER steps of a near-grazing approach that did not converge: contact if the
+    separation (x, y, z) is within 1e-8 of sigma^2 = s2 and still closing at (ux, uy, uz)."""
+    return x * x + y * y + z * z - s2 < 1e-8 * s2 and x * ux + y * uy + z * uz < 0.0
 
 
 @numba.njit(cache=True)
@@ -239,15 +248,11 @@ def _first_contact_paths(pos, vel, loc_t, i, j, t0, sigma, horizon, inv_tau, gam
         d = _safe_step(x * x + y * y + z * z - s2, 2.0 * (x * ux + y * uy + z * uz), m, _CONTACT_TOL * s2)
         if d == 0.0:
             return t
-        if d <= 1e-15 * horizon:
-            d = 1e-15 * horizon
-        t += d
+        t = _advanced(t, d, horizon)
         if t > horizon:
             return np.inf
     x, y, z, ux, uy, uz = _paths_relative(si, sj, rx, ry, rz, shift, t, ti, tj, gam, yc)
-    if x * x + y * y + z * z - s2 < 1e-8 * s2 and x * ux + y * uy + z * uz < 0.0:
-        return t
-    return np.inf
+    return t if _grazing_contact(x, y, z, ux, uy, uz, s2) else np.inf
 
 
 @numba.njit(cache=True)
