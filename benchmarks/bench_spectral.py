@@ -9,18 +9,20 @@ times itself at construction (``SpectralBackend.bare_fft_s``).
 
 Tables:
   1. phases of one solve at 1 and 2 workers: a first solve (F and G, stencils built) and a
-     rigidity-iteration product (G only, stencils cached), and their ratio to the bare FFTs;
+     rigidity-iteration product (G only, stencils cached), and their ratio to the bare FFTs,
+     with the compiled kernels (fcmfem/native/spectral_simd.c) and the numba ones;
   2. the accuracy each truncation costs: max |error| of V, Omega, E over the particles relative
      to the RMS of the quantity, against a 9-sigma reference solve of the same scene (random F
      and G), for monopole truncations 6 (default), 5, 4 sigma and dipole balls of 6, 6.5, 7 sigma';
   3. spreading and filtering time against N on the same grid (linear: flat time per particle);
   4. a user's run: ``fcmfem run benchmarks/spectral_cost.toml`` (a sheared random suspension,
-     phi = 0.15, rigidity iteration) in a subprocess at NUMBA_NUM_THREADS = 1 and 2, reading
-     timing.solve_s / solver.solves and the backend's phases and bare-FFT time from results.json.
+     phi = 0.15, rigidity iteration) in a subprocess at NUMBA_NUM_THREADS = 1 and 2, three times
+     with the compiled kernels and once with FCMFEM_NATIVE=0, reading timing.solve_s /
+     solver.solves and the backend's phases and bare-FFT time from results.json.
 
 Every kernel time is the smallest of several repeats (the machine is shared; the minimum is the
 least disturbed); the user's run is one run, as a user would see it.  Writes
-docs/data/spectral_cost.json and docs/img/spectral_cost.png (``--quick``: both under --out).  Expected run time ~3 min
+docs/data/spectral_cost.json and docs/img/spectral_cost.png (``--quick``: both under --out).  Expected run time ~5 min
 (``--quick``: 64^3, 500 particles, ~40 s).
 
 Run:  .venv/bin/python benchmarks/bench_spectral.py [--quick]
@@ -76,14 +78,17 @@ def min_phases(be: SpectralBackend, repeats: int, solve) -> dict[str, float]:
 
 
 def phase_table(n_grid: int, count: int, repeats: int) -> list[dict]:
-    """Phases of a first solve (F + G, stencils built) and of a cached G-only product, per worker count."""
+    """Phases of a first solve (F + G, stencils built) and of a cached G-only product, per worker
+    count, with the compiled kernels (``spectral_native``) and the numba ones side by side."""
     side, radius, pos, force, dipole = scene(n_grid, count)
     radii = np.full(count, radius)
     print(f"\n1. one solve, {count} particles, {n_grid}^3 grid, truncation {defaults.TRUNCATION:.0f} sigma")
-    print(f"{'workers':>7} {'solve':>9} " + " ".join(f"{k:>8}" for k in PHASES) + f" {'total':>8} {'bare_fft':>8} {'ratio':>6}")
+    print(f"{'kernels':>7} {'workers':>7} {'solve':>9} " + " ".join(f"{k:>8}" for k in PHASES)
+          + f" {'total':>8} {'bare_fft':>8} {'ratio':>6}")
     rows = []
-    for workers in WORKERS:
-        be = SpectralBackend([side] * 3, 1.0, (n_grid,) * 3, workers=workers)
+    for native, workers in [(n, w) for n in (True, False) for w in WORKERS]:
+        be = SpectralBackend([side] * 3, 1.0, (n_grid,) * 3, workers=workers, native=native)
+        kernels = be.report()["kernels"]
 
         moved = [pos, pos + 1e-9]  # alternating configurations: every solve rebuilds its stencils
 
@@ -94,9 +99,10 @@ def phase_table(n_grid: int, count: int, repeats: int) -> list[dict]:
         for label, fn in (("F+G new", first), ("G cached", lambda: be.solve(pos, radii, None, dipole))):
             best = min_phases(be, repeats, fn)
             ratio = best["total"] / be.bare_fft_s
-            print(f"{workers:>7} {label:>9} " + " ".join(f"{best[k]:>8.4f}" for k in PHASES)
+            print(f"{kernels:>7} {workers:>7} {label:>9} " + " ".join(f"{best[k]:>8.4f}" for k in PHASES)
                   + f" {best['total']:>8.4f} {be.bare_fft_s:>8.4f} {ratio:>6.2f}")
-            rows.append({"workers": workers, "solve": label, "phases_s": best, "bare_fft_s": be.bare_fft_s, "ratio": ratio})
+            rows.append({"kernels": kernels, "workers": workers, "solve": label, "phases_s": best,
+                         "bare_fft_s": be.bare_fft_s, "ratio": ratio})
     return rows
 
 
@@ -143,36 +149,57 @@ def linearity_table(n_grid: int, counts: list[int], repeats: int) -> list[dict]:
     return rows
 
 
+#: User's runs per worker count with the compiled kernels (the VM's speed drifts by +-30% between
+#: runs, so one run is not a measurement); one more with the numba kernels beside them.
+USER_RUNS = 3
+
+
 def user_runs(n_grid: int, out_root: Path) -> list[dict]:
-    """``fcmfem run`` of the sheared suspension at each worker count; the timings its results.json reports."""
+    """``fcmfem run`` of the sheared suspension at each worker count; the timings its results.json reports.
+
+    USER_RUNS runs with the default (compiled) kernels and one with FCMFEM_NATIVE=0 per worker
+    count; each ratio comes from its own run (its solves against its own bare-FFT timing)."""
     exe = ROOT / ".venv" / "bin" / "fcmfem"
     cmd_base = [str(exe) if exe.exists() else "fcmfem", "run", str(SCENE), "-q", "--overwrite"]
     if n_grid != 128:
         cmd_base += ["--set", f"domain.size=[{n_grid}.0,{n_grid}.0,{n_grid}.0]", "--set", f"solver.grid=[{n_grid},{n_grid},{n_grid}]"]
     print(f"\n4. a user's run: {' '.join(cmd_base[1:])} --out {out_root}/w<workers>, NUMBA_NUM_THREADS = workers")
-    print(f"{'workers':>7} {'N':>5} {'solves':>6} {'solve_s':>8} {'per_solve':>9} {'backend':>8} {'bare_fft':>8} "
-          f"{'user_ratio':>10} {'backend_ratio':>13}")
+    print(f"{'kernels':>7} {'workers':>7} {'N':>5} {'solves':>6} {'solve_s':>8} {'per_solve':>9} {'backend':>8} "
+          f"{'bare_fft':>8} {'user_ratio':>10} {'backend_ratio':>13}")
     rows = []
-    for workers in WORKERS:
-        out = out_root / f"w{workers}"
-        env = dict(os.environ, NUMBA_NUM_THREADS=str(workers))
+    for workers, run in [(w, k) for w in WORKERS for k in range(USER_RUNS + 1)]:
+        native = run < USER_RUNS
+        out = out_root / f"w{workers}-{'native' if native else 'numba'}{run}"
+        env = dict(os.environ, NUMBA_NUM_THREADS=str(workers), FCMFEM_NATIVE="1" if native else "0")
         subprocess.run(cmd_base + ["--out", str(out)], check=True, env=env)
         res = json.loads((out / "results.json").read_text())
         solver, timing = res["solver"], res["timing"]
         per_solve = timing["solve_s"] / solver["solves"]
-        row = {"workers": workers, "particles": len(res["radii"]), "solves": solver["solves"],
+        row = {"kernels": solver["kernels"], "workers": workers, "particles": len(res["radii"]), "solves": solver["solves"],
                "rigidity_iterations": solver["rigidity_iterations"], "solve_s": timing["solve_s"],
                "per_solve_s": per_solve, "backend_mean_s": solver["mean_timings_s"]["total"],
                "mean_timings_s": solver["mean_timings_s"], "bare_fft_s": solver["bare_fft_s"],
                "user_ratio": per_solve / solver["bare_fft_s"], "backend_ratio": solver["solve_over_bare_fft"]}
-        print(f"{workers:>7} {row['particles']:>5} {row['solves']:>6} {row['solve_s']:>8.3f} {per_solve:>9.4f} "
+        print(f"{row['kernels']:>7} {workers:>7} {row['particles']:>5} {row['solves']:>6} {row['solve_s']:>8.3f} {per_solve:>9.4f} "
               f"{row['backend_mean_s']:>8.4f} {row['bare_fft_s']:>8.4f} {row['user_ratio']:>10.2f} {row['backend_ratio']:>13.2f}")
         rows.append(row)
     return rows
 
 
+def median_runs(runs: list[dict]) -> list[dict]:
+    """Per worker count, the compiled-kernel run of median user ratio."""
+    out = []
+    for workers in WORKERS:
+        mine = sorted((r for r in runs if r["workers"] == workers and r["kernels"] == "native"),
+                      key=lambda r: r["user_ratio"])
+        if mine:
+            out.append(mine[len(mine) // 2])
+    return out
+
+
 def chart(runs: list[dict], path: Path) -> None:
-    """Mean phases of a user's solve, stacked per worker count, with the bare FFTs beside."""
+    """Mean phases of a user's solve (median run), stacked per worker count, with the bare FFTs beside."""
+    runs = median_runs(runs)
     import matplotlib
 
     matplotlib.use("Agg")

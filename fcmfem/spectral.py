@@ -61,7 +61,7 @@ import numpy as np
 import scipy.fft
 from numpy.typing import ArrayLike
 
-from . import defaults, forcing, spectral_kernels
+from . import defaults, forcing, spectral_kernels, spectral_native
 from .forcing import Moments, velocity_gradient_moments_to
 from .spectral_stencils import Stencils, build_stencils
 
@@ -186,6 +186,8 @@ class SpectralBackend:
         workers: threads for the FFTs and the numba kernels (None: numba's default count).
         time_fft: time the bare FFTs once at construction for :meth:`report` (and load the
             numba kernels then, not in the first solve).
+        native: spread and filter with the compiled kernels (``spectral_native``); None: where
+            they can be built, else the numba kernels.
 
     The grid, wavenumbers and buffers are built once, the stencils once per configuration;
     each :meth:`solve` spreads, transforms, projects, transforms back and filters.
@@ -200,6 +202,7 @@ class SpectralBackend:
         dipole_truncation: float | None = None,
         workers: int | None = None,
         time_fft: bool = True,
+        native: bool | None = None,
     ) -> None:
         self.size = np.asarray(size, dtype=float).reshape(3)
         self.viscosity = float(viscosity)
@@ -216,12 +219,17 @@ class SpectralBackend:
         if self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers!r}")
         self.threads = min(self.workers, numba.config.NUMBA_NUM_THREADS)
+        if native and not spectral_native.available():
+            raise RuntimeError("the compiled spectral kernels were asked for but cannot be built (see the log)")
+        self.native = spectral_native.available() if native is None else bool(native)
+        self._scratch = spectral_native.Scratch()
         self.spacing = self.size / np.asarray(self.grid)
         nx, ny, nz = self.grid
         self._kx = 2.0 * np.pi * np.fft.fftfreq(nx, d=self.spacing[0])
         self._ky = 2.0 * np.pi * np.fft.fftfreq(ny, d=self.spacing[1])
         self._kz = 2.0 * np.pi * np.fft.rfftfreq(nz, d=self.spacing[2])
-        self._keep = tuple(_non_nyquist(n, full) for n, full in zip(self.grid, (True, True, False)))
+        keep = tuple(_non_nyquist(n, full) for n, full in zip(self.grid, (True, True, False)))
+        self._inv_k2 = spectral_kernels.inverse_k2(self._kx, self._ky, self._kz, *keep)
         self._force_grid = np.zeros((3, nx, ny, nz))
         self._u_hat: np.ndarray | None = None
         self._u: np.ndarray | None = None
@@ -269,7 +277,7 @@ class SpectralBackend:
         t3 = time.perf_counter()
         fh = scipy.fft.rfftn(self._force_grid, axes=(1, 2, 3), workers=self.workers)
         t4 = time.perf_counter()
-        spectral_kernels.project(fh, self._kx, self._ky, self._kz, 1.0 / self.viscosity, *self._keep)
+        spectral_kernels.project(fh, self._kx, self._ky, self._kz, self._inv_k2, 1.0 / self.viscosity)
         t5 = time.perf_counter()
         self._u_hat = fh
         self._u = scipy.fft.irfftn(fh, s=self.grid, axes=(1, 2, 3), workers=self.workers)
@@ -304,6 +312,7 @@ class SpectralBackend:
             "truncation_sigmas": self.truncation,
             "dipole_truncation_sigmas": self.dipole_truncation,
             "workers": self.workers,
+            "kernels": "native" if self.native else "numba",
             "solves": self.solves,
             "stencil_builds": self.stencil_builds,
             "last_timings_s": self.timings.as_dict(),
@@ -399,16 +408,21 @@ class SpectralBackend:
         if st.n == 0 or not (use_f or use_g):
             self._force_grid.fill(0.0)
             return self._force_grid
-        spectral_kernels.spread(st.tile_start, st.tile_particles, st.tile_shape, st.count, st.disp, st.mono,
-                                st.dip, st.dipz, st.index, st.rows, st.norm_m, st.norm_d, force, gs, use_f, use_g,
-                                self._force_grid)
+        if self.native:
+            spectral_native.spread(st, force, gs, use_f, use_g, self._force_grid, self.threads, self._scratch)
+        else:
+            spectral_kernels.spread(st.tile_start, st.tile_particles, st.tile_shape, st.count, st.disp, st.mono,
+                                    st.dip, st.dipz, st.index, st.rows, st.norm_m, st.norm_d, force, gs, use_f,
+                                    use_g, self._force_grid)
         return self._force_grid
 
     def filter_grid(self, u: np.ndarray, st: Stencils, want_strain: bool = True) -> Moments:
         """Moments V, Omega, E of a grid velocity u (3,nx,ny,nz) at the stencils' particles (their order)."""
         vel = np.zeros((st.n, 3))
         amom = np.zeros((st.n, 3, 3))
-        if st.n:
+        if st.n and self.native:
+            spectral_native.filter(st, u, float(np.prod(self.spacing)), vel, amom, self.threads, self._scratch)
+        elif st.n:
             spectral_kernels.filter(st.tile_start, st.tile_particles, st.tile_shape, st.particle_start,
                                     st.particle_entries, st.count, st.disp, st.mono, st.dip, st.dipz, st.index,
                                     st.rows, st.norm_m, st.norm_d, float(np.prod(self.spacing)), u, vel, amom)

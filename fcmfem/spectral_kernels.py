@@ -101,40 +101,52 @@ def build_stencils(pos, sig_m, sig_d, cut, cut_d, h, shape, start, count, disp, 
 
 
 @numba.njit(cache=True)
-def _tile_of(index, p, a, b, tx, ty, nty):
-    """Tile of row (a, b) of particle p's window: tiles of tx x ty grid columns, row-major."""
-    return (index[0, p, a] // tx) * nty + index[1, p, b] // ty
+def _axis_tiles(index, p, m, width, mark, out):
+    """Distinct tiles (of ``width`` indices) of particle p's window indices index[p, :m], in window order."""
+    k = 0
+    for a in range(m):
+        t = index[p, a] // width
+        if mark[t] != p:
+            mark[t] = p
+            out[k] = t
+            k += 1
+    return k
 
 
 @numba.njit(cache=True)
-def tile_lists(index, count, rows, nx, ny, tx, ty):
-    """CSR lists of the particles with a non-empty stencil row in each tile of tx x ty columns.
+def tile_lists(index, count, nx, ny, tx, ty):
+    """CSR lists of the particles whose stencil window reaches each tile of tx x ty columns.
 
-    Returns tile_start (T+1,) and tile_particles (E,): the particles of tile t are
-    tile_particles[tile_start[t]:tile_start[t+1]], in increasing (kernel) order.  Also
-    particle_start (N+1,) and particle_entries (E,): the entries q (positions in tile_particles)
-    of particle p, in the order its rows first reach each tile, which fixes the order the
-    filter adds a particle's per-tile sums in.
+    A particle is listed in every tile of its window's x tiles times its y tiles (a corner tile
+    the truncation sphere misses only costs an empty visit).  Returns tile_start (T+1,) and
+    tile_particles (E,): the particles of tile t are tile_particles[tile_start[t]:tile_start[t+1]],
+    in increasing (kernel) order.  Also particle_start (N+1,) and particle_entries (E,): the
+    entries q (positions in tile_particles) of particle p, in the order of its window, which
+    fixes the order the filter adds a particle's per-tile sums in.
     """
-    nty = (ny + ty - 1) // ty
-    ntiles = ((nx + tx - 1) // tx) * nty
+    ntx, nty = (nx + tx - 1) // tx, (ny + ty - 1) // ty
     n = count.shape[0]
-    # each particle's distinct tiles, in the order its rows reach them
+    mark_x, mark_y = np.full(ntx, -1, np.int64), np.full(nty, -1, np.int64)
+    xs, ys = np.zeros(ntx, np.int64), np.zeros(nty, np.int64)
     particle_start = np.zeros(n + 1, np.int64)
-    tiles = np.zeros(max(1, int(np.sum(count[:, 0] * count[:, 1]))), np.int64)
-    mark = np.full(ntiles, -1, np.int64)
-    m = 0
     for p in range(n):
-        for a in range(count[p, 0]):
-            for b in range(count[p, 1]):
-                if rows[p, a, b, ROW_K1] > rows[p, a, b, ROW_K0]:
-                    t = _tile_of(index, p, a, b, tx, ty, nty)
-                    if mark[t] != p:
-                        mark[t] = p
-                        tiles[m] = t
-                        m += 1
-        particle_start[p + 1] = m
+        kx = _axis_tiles(index[0], p, count[p, 0], tx, mark_x, xs)
+        ky = _axis_tiles(index[1], p, count[p, 1], ty, mark_y, ys)
+        particle_start[p + 1] = particle_start[p] + kx * ky
+    m = particle_start[n]
+    tiles = np.zeros(m, np.int64)
+    mark_x[:] = -1
+    mark_y[:] = -1
+    for p in range(n):
+        kx = _axis_tiles(index[0], p, count[p, 0], tx, mark_x, xs)
+        ky = _axis_tiles(index[1], p, count[p, 1], ty, mark_y, ys)
+        q = particle_start[p]
+        for u in range(kx):
+            for v in range(ky):
+                tiles[q] = xs[u] * nty + ys[v]
+                q += 1
     # the same (particle, tile) pairs sorted by tile, particles in order within a tile
+    ntiles = ntx * nty
     tile_start = np.zeros(ntiles + 1, np.int64)
     for k in range(m):
         tile_start[tiles[k] + 1] += 1
@@ -422,31 +434,34 @@ def filter(tile_start, tile_particles, tile_shape, particle_start, particle_entr
 # ----------------------------------------------------------------------------------------------
 
 
-@numba.njit(cache=True, parallel=True)
-def project(fh, kx, ky, kz, inv_mu, keep_x, keep_y, keep_z):
-    """In place: f_hat (3,nx,ny,nzh) -> u_hat = (I - k k/k^2) f_hat / (mu k^2).
+def inverse_k2(kx, ky, kz, keep_x, keep_y, keep_z):
+    """(nx, ny, nzh) 1/k^2 of the retained modes, 0 at k = 0 and on the Nyquist planes (keep_* False).
 
-    The k = 0 mode and the Nyquist planes (keep_* False) are set to zero; without the Nyquist
-    planes every retained mode has its partner -k, which keeps the operator real symmetric.
+    Without the Nyquist planes every retained mode has its partner -k, which keeps the operator
+    real symmetric.
+    """
+    k2 = kx[:, None, None] ** 2 + ky[None, :, None] ** 2 + kz[None, None, :] ** 2
+    keep = keep_x[:, None, None] & keep_y[None, :, None] & keep_z[None, None, :] & (k2 > 0.0)
+    return np.where(keep, 1.0 / np.where(k2 > 0.0, k2, 1.0), 0.0)
+
+
+@numba.njit(cache=True, parallel=True)
+def project(fh, kx, ky, kz, inv_k2, inv_mu):
+    """In place: f_hat (3,nx,ny,nzh) -> u_hat = (I - k k/k^2) f_hat / (mu k^2), inv_k2 from ``inverse_k2``.
+
+    A table of 1/k^2 instead of two divisions per mode: 0.0106 -> 0.0067 s at 128^3 on 2 threads.
     """
     nx, ny, nzh = fh.shape[1], fh.shape[2], fh.shape[3]
     for i in numba.prange(nx):
         for j in range(ny):
+            a_, b_, c_, w = fh[0, i, j], fh[1, i, j], fh[2, i, j], inv_k2[i, j]
             for k in range(nzh):
-                k2 = kx[i] * kx[i] + ky[j] * ky[j] + kz[k] * kz[k]
-                if k2 == 0.0 or not (keep_x[i] and keep_y[j] and keep_z[k]):
-                    fh[0, i, j, k] = 0.0
-                    fh[1, i, j, k] = 0.0
-                    fh[2, i, j, k] = 0.0
-                    continue
-                a = fh[0, i, j, k]
-                b = fh[1, i, j, k]
-                c = fh[2, i, j, k]
-                kf = (kx[i] * a + ky[j] * b + kz[k] * c) / k2
-                s = inv_mu / k2
-                fh[0, i, j, k] = (a - kx[i] * kf) * s
-                fh[1, i, j, k] = (b - ky[j] * kf) * s
-                fh[2, i, j, k] = (c - kz[k] * kf) * s
+                a, b, c, ik2 = a_[k], b_[k], c_[k], w[k]
+                kf = (kx[i] * a + ky[j] * b + kz[k] * c) * ik2
+                s = inv_mu * ik2
+                a_[k] = (a - kx[i] * kf) * s
+                b_[k] = (b - ky[j] * kf) * s
+                c_[k] = (c - kz[k] * kf) * s
 
 
 @numba.njit(cache=True, parallel=True)

@@ -29,6 +29,16 @@ MORTON_CELL_POINTS = 4
 TILE_BYTES = 1 << 20
 #: The most columns a tile has along x and along y.
 MAX_TILE_COLUMNS = 16
+#: Row table entries are window positions: one byte each while windows have at most 255
+#: points, two bytes beyond.  The table is read once per row and pass, so its size is memory
+#: traffic: 6.4 MB at 4000 spheres and 6 sigma, against 26 MB as int32.
+def row_dtype(width: int) -> type:
+    """The smallest integer type of the row table of windows ``width`` points wide."""
+    if width <= np.iinfo(np.uint8).max:
+        return np.uint8
+    if width <= np.iinfo(np.int16).max:
+        return np.int16
+    raise ValueError(f"stencil windows of {width} points exceed the row table's range")
 
 
 @dataclass
@@ -137,18 +147,19 @@ def build_stencils(
     cut_d = env.cutoff if dipole_truncation is None else np.minimum(dipole_truncation * env.sigma_dipole, env.cutoff)
     n = pos.shape[0]
     width = max(min(2 * math.floor(float(env.cutoff.max(initial=0.0)) / h) + 2, g) for h, g in zip(spacing, grid))
+    width = -(-width // 4) * 4  # whole 4-point blocks for the vector kernels (spectral_native)
     start, count = np.zeros((n, 3), np.int64), np.zeros((n, 3), np.int64)
     disp, mono, dip = (np.zeros((3, n, width)) for _ in range(3))
     dipz = np.zeros((n, width))
     index = np.zeros((3, n, width), np.int64)
-    rows = np.zeros((n, width, width, 4), np.int32)
+    rows = np.zeros((n, width, width, 4), row_dtype(width))
     h = tuple(float(x) for x in spacing)
     if n:
         spectral_kernels.build_stencils(pos, env.sigma, env.sigma_dipole, env.cutoff, np.ascontiguousarray(cut_d), h,
                                         tuple(grid), start, count, disp, mono, dip, dipz, index, rows)
     tiles = tile_shape(tuple(grid))
     tile_start, tile_particles, particle_start, particle_entries = spectral_kernels.tile_lists(
-        index, count, rows, grid[0], grid[1], tiles[0], tiles[1])
+        index, count, grid[0], grid[1], tiles[0], tiles[1])
     return Stencils(
         positions=positions, radii=radii, order=order, inverse=inverse, pos=pos, env=env,
         dipole_cutoff=np.asarray(cut_d), start=start, count=count, disp=disp, mono=mono, dip=dip, dipz=dipz,

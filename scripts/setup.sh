@@ -1,14 +1,15 @@
 #!/usr/bin/env bash
 # Installs what fcmfem needs, skipping whatever is already there: Debian packages (the
 # FEniCSx stack comes from Debian: there is no DOLFINx on PyPI here), then the virtual environment .venv made
-# from Debian's /usr/bin/python3 with --system-site-packages, then the package itself.
+# from Debian's /usr/bin/python3 with --system-site-packages, then the package itself, then the
+# compiled spectral kernels (gcc with OpenMP; cached under ~/.cache/fcmfem, see fcmfem/spectral_native.py).
 # Safe to repeat; a second call costs a few seconds.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 APT_PACKAGES=(python3-dolfinx-real python3-dolfinx-mpc python3-gmsh python3-meshio python3-pytest
   python3-venv python3-pip python3-scipy python3-h5py python3-numba python3-matplotlib python3-tqdm
-  openmpi-bin libosmesa6 libopenblas0-pthread)
+  openmpi-bin libosmesa6 libopenblas0-pthread gcc libgomp1)
 
 missing=()
 for p in "${APT_PACKAGES[@]}"; do
@@ -36,3 +37,6 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || [ scripts/setup.sh -n
   .venv/bin/python -m pip install -q --disable-pip-version-check -c .venv/constraints.txt -e ".[viz]"
   touch "$stamp"
 fi
+
+# the spectral kernels in C: compiled once per source and CPU (a no-op when cached)
+.venv/bin/python -m fcmfem.spectral_native

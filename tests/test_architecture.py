@@ -25,6 +25,7 @@ LAYERS: list[list[str]] = [
     ["placement"],
     ["forcing"],                                                       # Gaussian envelopes, eq 2-6, 2-9
     ["spectral_stencils"],                                             # per-configuration grid stencils
+    ["spectral_native"],                                               # compiled spreading/filtering (C)
     ["fem.options", "fem.meshes", "fem.shapes", "fem.constraints", "fem.stencil_kernels", "fem.walls",
      "fem.gauge"],
     ["fem.quadrature"],

@@ -100,19 +100,22 @@ def single_sphere_moments(length: float, n: int, pos, force, torque, a: float = 
 # ---------------------------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("native", [True, False], ids=["native", "numba"])
 @pytest.mark.parametrize("workers, small_box, dipole_truncation",
                          [(1, False, None), (2, False, None), (1, True, None), (2, False, 6.0), (1, True, 6.5)])
-def test_kernels_equal_forcing_definition(workers, small_box, dipole_truncation):
+def test_kernels_equal_forcing_definition(workers, small_box, dipole_truncation, native):
     """The grid kernels are forcing.spread / filter_points summed over the grid points of each ball.
 
-    small_box: the cutoff (6 sigma = 3.7) exceeds half the box; the stencil is the minimum image.
-    workers = 2: the tiles run on two threads.  dipole_truncation: the dipole terms are cut on
-    their own ball (dipole_truncation * sigma') and the monopole on 6 sigma.
+    small_box: the cutoff (6 sigma = 3.7) exceeds half the box; the stencil is the minimum image
+    (and the compiled kernels' z ghosts are wider than the grid).  workers = 2: the tiles run on
+    two threads.  dipole_truncation: the dipole terms are cut on their own ball
+    (dipole_truncation * sigma') and the monopole on 6 sigma.  native: the compiled kernels
+    (``spectral_native``) or the numba ones.
     """
     rng = np.random.default_rng(3)
     size = np.array([7.0, 6.0, 6.5]) if small_box else np.array([38.0, 22.0, 24.0])
     be = SpectralBackend(size, MU, (14, 12, 13) if small_box else (76, 44, 46), workers=workers,
-                         dipole_truncation=dipole_truncation)  # dx = 0.5
+                         dipole_truncation=dipole_truncation, native=native)  # dx = 0.5
     n = 16
     positions = rng.uniform(-0.2, 1.2, (n, 3)) * size  # some outside the box: wrapped
     radii = rng.choice([0.8, 1.1], n)  # bidisperse
@@ -121,7 +124,7 @@ def test_kernels_equal_forcing_definition(workers, small_box, dipole_truncation)
     force = rng.normal(size=(n, 3))
     dipole = rng.normal(size=(n, 3, 3))
     gs = -dipole / env.sigma_dipole[:, None, None] ** 2
-    # every stencil row lies in exactly one tile, and each particle's entries are its tiles
+    # each (particle, tile) pair is listed once, and each particle's entries are its tiles
     assert st.particle_start[-1] == st.tile_particles.size == st.particle_entries.size
     assert np.array_equal(np.sort(st.particle_entries), np.arange(st.tile_particles.size))
     cut_d = env.cutoff if dipole_truncation is None else dipole_truncation * env.sigma_dipole
@@ -153,7 +156,8 @@ def test_kernels_equal_forcing_definition(workers, small_box, dipole_truncation)
     assert np.abs(no_strain.angular_velocity - want.angular_velocity).max() <= 1e-13 * np.abs(want.angular_velocity).max()
 
 
-def test_solve_does_not_depend_on_the_thread_count():
+@pytest.mark.parametrize("native", [True, False], ids=["native", "numba"])
+def test_solve_does_not_depend_on_the_thread_count(native):
     """One and two threads give bitwise the same grid and moments.
 
     Each grid point belongs to one tile and receives its terms in the particles' order; each
@@ -169,11 +173,11 @@ def test_solve_does_not_depend_on_the_thread_count():
     force, dipole = rng.normal(size=(n, 3)), rng.normal(size=(n, 3, 3))
     out = []
     for workers in (1, 2):
-        be = SpectralBackend(size, MU, (32, 28, 24), workers=workers, time_fft=False)
+        be = SpectralBackend(size, MU, (32, 28, 24), workers=workers, time_fft=False, native=native)
         st = be.stencils_for(pos, radii)
         st.tile_shape = (4, 4)
         st.tile_start, st.tile_particles, st.particle_start, st.particle_entries = spectral_kernels.tile_lists(
-            st.index, st.count, st.rows, 32, 28, 4, 4)
+            st.index, st.count, 32, 28, 4, 4)
         m = be.solve(pos, radii, force, dipole)
         out.append((be.force_density.copy(), m))
     (g1, m1), (g2, m2) = out

@@ -1,0 +1,438 @@
+/* Spreading and filtering of the spectral FCM (eqs 2-9, 2-11, 2-13, 2-14) over grid tiles, with
+ * AVX2 vectors along the grid's z rows.
+ *
+ * The same computation as spectral_kernels.spread / spectral_kernels.filter (the numba
+ * reference, used where this file cannot be compiled), on the same stencil arrays
+ * (spectral_stencils.Stencils):
+ *
+ *   spread:  f(x) = sum_p F_p Delta_p(x) + (gs_p . (x - Y_p)) Delta'_p(x),   gs = -G / sigma'^2
+ *   filter:  V_p = w sum_x u(x) Delta_p(x),  A_p,ij = w sum_x u_i(x) (x_j - Y_p,j) Delta'_p(x)
+ *
+ * with Delta the truncated separable Gaussians.  A particle's window is M (a multiple of 4)
+ * grid points along each axis; for each (x, y) row of it the table rows[p, a, b] gives the
+ * window positions [k0, k1) inside the monopole sphere and [d0, d1) inside the dipole ball.
+ *
+ * Why it is organised this way:
+ *  - A thread works on one tile (tx x ty grid columns, all of z) at a time, in a private buffer
+ *    that holds the tile with M ghost points below and above z: a row never wraps, the buffer
+ *    stays in the core's cache, and the grid is written (spread) or read (filter) once per pass.
+ *    The ghosts are folded onto (spread) or copied from (filter) their periodic images.
+ *  - A row is cut into 4-point blocks aligned in the buffer (32-byte loads and stores); the
+ *    Gaussian z profiles of a row's first and last blocks are read with masked loads limited to
+ *    the row's ranges, so the masked lanes add exact zeros and the support is exactly that of the
+ *    numba kernels.  The filter keeps its sums 4-wide across a particle's rows.
+ *  - Each grid point receives its terms in the tiles' particle order and each particle's filter
+ *    sums are added tile by tile in a fixed order, so results do not depend on the thread count.
+ *
+ * Measured (benchmarks/bench_spectral.py, 4000 spheres on 128^3, 6 sigma, one core): spreading
+ * F + G 0.12 -> 0.046 s and filtering 0.114 -> 0.046 s against the numba kernels.  What is left
+ * is about half per-row work (ranges, coefficients) and half blocks; rows average 12 points.
+ */
+
+#include <stdint.h>
+#include <stdlib.h>
+#include <omp.h>
+#include <string.h>
+
+#ifdef __AVX2__
+#include <immintrin.h>
+#endif
+
+typedef int64_t i64;
+
+/* Version of this file's interface; the Python loader checks it. */
+int fcm_native_version(void) { return 5; }
+
+/* Read-only inputs shared by spread and filter; all arrays C-contiguous, particles in kernel order. */
+typedef struct {
+    i64 nx, ny, nz;          /* grid */
+    i64 n, m;                /* particles, window width (multiple of 4) */
+    i64 tx, ty, ntiles;      /* tile columns along x and y; number of tiles */
+    const i64 *tile_start;   /* (ntiles+1,) CSR offsets into tile_particles */
+    const i64 *tile_particles;
+    const i64 *start;        /* (N,3) first unwrapped index of each axis window */
+    const i64 *count;        /* (N,3) window lengths (<= m) */
+    const i64 *index;        /* (3,N,m) wrapped grid indices */
+    const double *disp;      /* (3,N,m) displacements x - Y */
+    const double *mono;      /* (3,N,m) 1D factors of width sigma */
+    const double *dip;       /* (3,N,m) 1D factors of width sigma' */
+    const double *dipz;      /* (N,m) dip[2] * disp[2] */
+    const double *norm_m;    /* (N,) */
+    const double *norm_d;    /* (N,) */
+    const void *rows;        /* (N,m,m,4) z ranges of each row (ROW_*), uint8 or int16 */
+    i64 row_bytes;           /* 1 (uint8) or 2 (int16) */
+} Stencil;
+
+#define AT3(a, s, ax, p) ((a) + ((ax) * (s)->n + (p)) * (s)->m)
+
+/* Tile bounds [x0, x1) x [y0, y1) of tile t. */
+static void tile_bounds(const Stencil *s, i64 t, i64 *x0, i64 *x1, i64 *y0, i64 *y1) {
+    i64 nty = (s->ny + s->ty - 1) / s->ty;
+    *x0 = (t / nty) * s->tx;
+    *y0 = (t % nty) * s->ty;
+    *x1 = *x0 + s->tx < s->nx ? *x0 + s->tx : s->nx;
+    *y1 = *y0 + s->ty < s->ny ? *y0 + s->ty : s->ny;
+}
+
+/* Points of a buffer column: nz plus m ghosts on each side, rounded up to whole 4-point blocks
+ * so that every column starts on a 32-byte boundary (grid z = buffer z - m). */
+static inline i64 column_length(const Stencil *s) { return (s->nz + 2 * s->m + 3) & ~(i64)3; }
+
+/* Buffer column of grid column (i, j) of a tile. */
+static inline double *column(double *buf, i64 i, i64 j, i64 x0, i64 y0, i64 ty, i64 nzb) {
+    return buf + ((i - x0) * ty + (j - y0)) * nzb;
+}
+
+enum { ROW_K0 = 0, ROW_K1 = 1, ROW_D0 = 2, ROW_D1 = 3 };
+
+/* The z ranges of row (ia, ib) of particle p from the table rows (N,m,m,4) of 1- or 2-byte entries. */
+static inline void row_of(const void *rows, i64 row_bytes, i64 m, i64 p, i64 ia, i64 ib, i64 *k0, i64 *k1, i64 *d0,
+                          i64 *d1) {
+    i64 at = ((p * m + ia) * m + ib) * 4;
+    if (row_bytes == 1) {
+        const uint8_t *r = (const uint8_t *)rows + at;
+        *k0 = r[ROW_K0]; *k1 = r[ROW_K1]; *d0 = r[ROW_D0]; *d1 = r[ROW_D1];
+    } else {
+        const int16_t *r = (const int16_t *)rows + at;
+        *k0 = r[ROW_K0]; *k1 = r[ROW_K1]; *d0 = r[ROW_D0]; *d1 = r[ROW_D1];
+    }
+}
+
+/* ------------------------------------------------------------------------------------------ */
+/* One row: blocks of 4 window positions covering [lo, hi)                                    */
+/* ------------------------------------------------------------------------------------------ */
+
+#ifdef __AVX2__
+/* Lanes of block base (window positions base..base+3) inside [a, b): all-ones, else zero. */
+static inline __m256d lanes_in(__m256d pos, double a, double b) {
+    return _mm256_and_pd(_mm256_cmp_pd(pos, _mm256_set1_pd(a), _CMP_GE_OQ),
+                         _mm256_cmp_pd(pos, _mm256_set1_pd(b), _CMP_LT_OQ));
+}
+#endif
+
+/* Terms a spread adds: the monopole a ezm on [k0, k1), the dipole b ezd + c ezz on [d0, d1). */
+enum { TERMS_MONO = 1, TERMS_DIP = 2, TERMS_BOTH = 3 };
+
+/* col[t] += a ezm[t] (t in [k0,k1)) + b ezd[t] + c ezz[t] (t in [d0,d1)) for the 3 components
+ * col, col + stride, col + 2 stride.  terms is a constant at every call, so each term set gets
+ * its own loop; only the first and last blocks of a range need their lanes masked. */
+static inline __attribute__((always_inline)) void spread_row(
+    double *restrict base, i64 zoff, i64 stride, const double *ezm, const double *ezd, const double *ezz, i64 k0, i64 k1,
+    i64 d0, i64 d1, const double *a, const double *b, const double *c, const int terms) {
+    i64 lo = terms == TERMS_DIP ? d0 : k0, hi = terms == TERMS_DIP ? d1 : k1; /* [d0,d1) lies in [k0,k1) */
+    if (hi <= lo) return;
+#ifdef __AVX2__
+    const __m256d step = _mm256_set_pd(3.0, 2.0, 1.0, 0.0);
+    __m256d a0, a1, a2, b0, b1, b2, c0, c1, c2;
+    if (terms & TERMS_MONO) { a0 = _mm256_set1_pd(a[0]); a1 = _mm256_set1_pd(a[1]); a2 = _mm256_set1_pd(a[2]); }
+    if (terms & TERMS_DIP) {
+        b0 = _mm256_set1_pd(b[0]); b1 = _mm256_set1_pd(b[1]); b2 = _mm256_set1_pd(b[2]);
+        c0 = _mm256_set1_pd(c[0]); c1 = _mm256_set1_pd(c[1]); c2 = _mm256_set1_pd(c[2]);
+    }
+    /* blocks aligned in the buffer (32 bytes), so t, the window position, may start below 0:
+     * the profiles' edge blocks are read with masked loads, which never touch masked lanes */
+    for (i64 g = (zoff + lo) & ~(i64)3; g < zoff + hi; g += 4) {
+        i64 t = g - zoff;
+        double *p0 = base + g, *p1 = p0 + stride, *p2 = p1 + stride;
+        __m256d f0 = _mm256_load_pd(p0), f1 = _mm256_load_pd(p1), f2 = _mm256_load_pd(p2);
+        __m256d pos = _mm256_add_pd(_mm256_set1_pd((double)t), step);
+        if (terms & TERMS_MONO) {
+            __m256d u = (t < k0 || t + 4 > k1)
+                ? _mm256_maskload_pd(ezm + t, _mm256_castpd_si256(lanes_in(pos, (double)k0, (double)k1)))
+                : _mm256_loadu_pd(ezm + t);
+            f0 = _mm256_fmadd_pd(a0, u, f0); f1 = _mm256_fmadd_pd(a1, u, f1); f2 = _mm256_fmadd_pd(a2, u, f2);
+        }
+        if ((terms & TERMS_DIP) && t + 4 > d0 && t < d1) {
+            __m256d v, w;
+            if (t < d0 || t + 4 > d1) {
+                __m256i in = _mm256_castpd_si256(lanes_in(pos, (double)d0, (double)d1));
+                v = _mm256_maskload_pd(ezd + t, in); w = _mm256_maskload_pd(ezz + t, in);
+            } else {
+                v = _mm256_loadu_pd(ezd + t); w = _mm256_loadu_pd(ezz + t);
+            }
+            f0 = _mm256_fmadd_pd(b0, v, _mm256_fmadd_pd(c0, w, f0));
+            f1 = _mm256_fmadd_pd(b1, v, _mm256_fmadd_pd(c1, w, f1));
+            f2 = _mm256_fmadd_pd(b2, v, _mm256_fmadd_pd(c2, w, f2));
+        }
+        _mm256_store_pd(p0, f0); _mm256_store_pd(p1, f1); _mm256_store_pd(p2, f2);
+    }
+#else
+    double *col = base + zoff;
+    for (i64 t = lo; t < hi; t++) {
+        double u = ((terms & TERMS_MONO) && t >= k0 && t < k1) ? ezm[t] : 0.0;
+        int in = (terms & TERMS_DIP) && t >= d0 && t < d1;
+        double v = in ? ezd[t] : 0.0, w = in ? ezz[t] : 0.0;
+        for (int q = 0; q < 3; q++)
+            col[t + q * stride] += ((terms & TERMS_MONO) ? a[q] * u : 0.0) + ((terms & TERMS_DIP) ? b[q] * v + c[q] * w : 0.0);
+    }
+#endif
+}
+
+/* Adds one row's terms to a particle's 12 filter sums: V_q += gm sum u_q ezm over [k0,k1),
+ * A_q0 += gx sum u_q ezd, A_q1 += gy sum u_q ezd over [d0,d1), A_q2 += gd sum u_q ezz over [d0,d1)
+ * (acc[0..2] = V, acc[3 + 3q + j] = A_qj).  With AVX2 the sums stay 4-wide across rows (acc is
+ * 12 vectors) and are reduced once per particle and tile by filter_sums. */
+#ifdef __AVX2__
+typedef __m256d acc_t;
+#else
+typedef double acc_t;
+#endif
+
+static inline void filter_row(const double *restrict base, i64 zoff, i64 stride, const double *ezm, const double *ezd,
+                              const double *ezz, i64 k0, i64 k1, i64 d0, i64 d1, double gm, double gx, double gy,
+                              double gd, acc_t *acc) {
+    i64 lo = k0 < d0 ? k0 : d0, hi = k1 > d1 ? k1 : d1;
+    if (hi <= lo) return;
+#ifdef __AVX2__
+    const __m256d step = _mm256_set_pd(3.0, 2.0, 1.0, 0.0);
+    __m256d m0 = _mm256_setzero_pd(), m1 = m0, m2 = m0, s0 = m0, s1 = m0, s2 = m0, z0 = m0, z1 = m0, z2 = m0;
+    for (i64 g = (zoff + lo) & ~(i64)3; g < zoff + hi; g += 4) { /* aligned blocks, as in spread_row */
+        i64 t = g - zoff;
+        __m256d pos = _mm256_add_pd(_mm256_set1_pd((double)t), step);
+        const double *p0 = base + g;
+        __m256d u0 = _mm256_load_pd(p0), u1 = _mm256_load_pd(p0 + stride), u2 = _mm256_load_pd(p0 + 2 * stride);
+        __m256d e, v, w;
+        if (t < k0 || t + 4 > k1) e = _mm256_maskload_pd(ezm + t, _mm256_castpd_si256(lanes_in(pos, (double)k0, (double)k1)));
+        else e = _mm256_loadu_pd(ezm + t);
+        if (t < d0 || t + 4 > d1) {
+            __m256i in = _mm256_castpd_si256(lanes_in(pos, (double)d0, (double)d1));
+            v = _mm256_maskload_pd(ezd + t, in); w = _mm256_maskload_pd(ezz + t, in);
+        } else {
+            v = _mm256_loadu_pd(ezd + t); w = _mm256_loadu_pd(ezz + t);
+        }
+        m0 = _mm256_fmadd_pd(u0, e, m0); m1 = _mm256_fmadd_pd(u1, e, m1); m2 = _mm256_fmadd_pd(u2, e, m2);
+        s0 = _mm256_fmadd_pd(u0, v, s0); s1 = _mm256_fmadd_pd(u1, v, s1); s2 = _mm256_fmadd_pd(u2, v, s2);
+        z0 = _mm256_fmadd_pd(u0, w, z0); z1 = _mm256_fmadd_pd(u1, w, z1); z2 = _mm256_fmadd_pd(u2, w, z2);
+    }
+    __m256d wm = _mm256_set1_pd(gm), wx = _mm256_set1_pd(gx), wy = _mm256_set1_pd(gy), wd = _mm256_set1_pd(gd);
+    __m256d ms[3] = {m0, m1, m2}, ss[3] = {s0, s1, s2}, zs[3] = {z0, z1, z2};
+    for (int q = 0; q < 3; q++) {
+        acc[q] = _mm256_fmadd_pd(wm, ms[q], acc[q]);
+        acc[3 + 3 * q] = _mm256_fmadd_pd(wx, ss[q], acc[3 + 3 * q]);
+        acc[4 + 3 * q] = _mm256_fmadd_pd(wy, ss[q], acc[4 + 3 * q]);
+        acc[5 + 3 * q] = _mm256_fmadd_pd(wd, zs[q], acc[5 + 3 * q]);
+    }
+#else
+    const double *col = base + zoff;
+    double m[3] = {0}, sd[3] = {0}, sz[3] = {0};
+    for (i64 t = lo; t < hi; t++) {
+        double e = (t >= k0 && t < k1) ? ezm[t] : 0.0;
+        int in = t >= d0 && t < d1;
+        double v = in ? ezd[t] : 0.0, w = in ? ezz[t] : 0.0;
+        for (int q = 0; q < 3; q++) {
+            double u = col[t + q * stride];
+            m[q] += u * e; sd[q] += u * v; sz[q] += u * w;
+        }
+    }
+    for (int q = 0; q < 3; q++) {
+        acc[q] += gm * m[q];
+        acc[3 + 3 * q] += gx * sd[q];
+        acc[4 + 3 * q] += gy * sd[q];
+        acc[5 + 3 * q] += gd * sz[q];
+    }
+#endif
+}
+
+/* out[0..11] = the reduced filter sums acc. */
+static inline void filter_sums(const acc_t *acc, double *out) {
+    for (int q = 0; q < 12; q++) {
+#ifdef __AVX2__
+        __m128d h = _mm_add_pd(_mm256_castpd256_pd128(acc[q]), _mm256_extractf128_pd(acc[q], 1));
+        out[q] = _mm_cvtsd_f64(_mm_add_sd(h, _mm_unpackhi_pd(h, h)));
+#else
+        out[q] = acc[q];
+#endif
+    }
+}
+
+/* ------------------------------------------------------------------------------------------ */
+/* Tiles                                                                                       */
+/* ------------------------------------------------------------------------------------------ */
+
+/* Window positions of particle p whose grid index along an axis lies in [lo, hi): ia with
+ * index[ax, p, ia] in range; returns how many, in increasing ia order, into out. */
+static i64 in_tile(const Stencil *s, int ax, i64 p, i64 lo, i64 hi, i64 *out) {
+    const i64 *idx = AT3(s->index, s, ax, p);
+    i64 k = 0;
+    for (i64 a = 0; a < s->count[3 * p + ax]; a++)
+        if (idx[a] >= lo && idx[a] < hi) out[k++] = a;
+    return k;
+}
+
+static inline __attribute__((always_inline)) void spread_particles(
+    const Stencil *s, i64 t, const double *force, const double *gs, double *restrict buf, i64 *ia_list,
+    i64 *ib_list, i64 x0, i64 x1, i64 y0, i64 y1, i64 stride, const int terms) {
+    const int use_f = terms & TERMS_MONO, use_g = terms & TERMS_DIP;
+    /* locals, not loads through s: stores to the buffer could otherwise alias them */
+    const i64 m = s->m, nzb = column_length(s), ty = s->ty, row_bytes = s->row_bytes;
+    const void *rows = s->rows;
+    for (i64 q = s->tile_start[t]; q < s->tile_start[t + 1]; q++) {
+        i64 p = s->tile_particles[q];
+        double cm = use_f ? s->norm_m[p] : 0.0, cd = use_g ? s->norm_d[p] : 0.0;
+        const double *ezm = AT3(s->mono, s, 2, p), *ezd = AT3(s->dip, s, 2, p), *ezz = s->dipz + p * m;
+        const double *mx = AT3(s->mono, s, 0, p), *my = AT3(s->mono, s, 1, p);
+        const double *qx = AT3(s->dip, s, 0, p), *qy = AT3(s->dip, s, 1, p);
+        const double *sx = AT3(s->disp, s, 0, p), *sy = AT3(s->disp, s, 1, p);
+        const i64 *ix = AT3(s->index, s, 0, p), *iy = AT3(s->index, s, 1, p);
+        double F[3], G[9];
+        for (int k = 0; k < 3; k++) F[k] = force[3 * p + k];
+        for (int k = 0; k < 9; k++) G[k] = gs[9 * p + k];
+        i64 zoff = s->start[3 * p + 2] + m;
+        i64 na = in_tile(s, 0, p, x0, x1, ia_list), nb = in_tile(s, 1, p, y0, y1, ib_list);
+        for (i64 u = 0; u < na; u++) {
+            i64 ia = ia_list[u];
+            double gmx = cm * mx[ia], gdx = cd * qx[ia], dx = sx[ia];
+            double bx[3] = {G[0] * dx, G[3] * dx, G[6] * dx};
+            double *slab = buf + (ix[ia] - x0) * ty * nzb;
+            for (i64 v = 0; v < nb; v++) {
+                i64 ib = ib_list[v];
+                i64 k0, k1, d0, d1;
+                row_of(rows, row_bytes, m, p, ia, ib, &k0, &k1, &d0, &d1);
+                if (k1 <= k0 || (d1 <= d0 && !use_f)) continue;
+                double gm = gmx * my[ib], gd = gdx * qy[ib], dy = sy[ib];
+                double a[3] = {F[0] * gm, F[1] * gm, F[2] * gm}, b[3], c[3];
+                for (int k = 0; k < 3; k++) {
+                    b[k] = (bx[k] + G[3 * k + 1] * dy) * gd;
+                    c[k] = G[3 * k + 2] * gd;
+                }
+                spread_row(slab + (iy[ib] - y0) * nzb, zoff, stride, ezm, ezd, ezz, k0, k1, d0, d1, a, b, c, terms);
+            }
+        }
+    }
+}
+
+/* Buffer stride between components: the tile's columns plus a pad, so that the three component
+ * streams of a row do not sit a multiple of 4 KiB apart (loads would wait on unrelated stores). */
+static i64 component_stride(const Stencil *s) {
+    i64 n = s->tx * s->ty * column_length(s);
+    n = (n + 7) & ~(i64)7; /* whole 64-byte lines */
+    return n + ((n * 8) % 4096 < 512 || (n * 8) % 4096 > 3584 ? 72 : 0);
+}
+static void spread_tile(const Stencil *s, i64 t, const double *force, const double *gs, int use_f, int use_g,
+                        double *buf, i64 *ia_list, i64 *ib_list, double *f) {
+    i64 x0, x1, y0, y1, m = s->m, nz = s->nz, nzb = column_length(s), ty = s->ty, stride = component_stride(s);
+    tile_bounds(s, t, &x0, &x1, &y0, &y1);
+    memset(buf, 0, sizeof(double) * 3 * stride);
+    if (use_f && use_g) spread_particles(s, t, force, gs, buf, ia_list, ib_list, x0, x1, y0, y1, stride, TERMS_BOTH);
+    else if (use_g) spread_particles(s, t, force, gs, buf, ia_list, ib_list, x0, x1, y0, y1, stride, TERMS_DIP);
+    else spread_particles(s, t, force, gs, buf, ia_list, ib_list, x0, x1, y0, y1, stride, TERMS_MONO);
+    /* fold the ghosts onto their periodic images, then write the tile's columns */
+    i64 nxyz = s->nx * s->ny * nz;
+    for (int k = 0; k < 3; k++)
+        for (i64 i = x0; i < x1; i++)
+            for (i64 j = y0; j < y1; j++) {
+                double *col = column(buf, i, j, x0, y0, ty, nzb) + k * stride;
+                if (m <= nz)
+                    for (i64 z = 0; z < m; z++) {
+                        col[z + nz] += col[z];
+                        col[m + z] += col[nz + m + z];
+                    }
+                else /* windows wider than the grid along z: ghosts may lie more than nz away */
+                    for (i64 z = 0; z < m; z++) {
+                        col[m + ((z - m) % nz + nz) % nz] += col[z];
+                        col[m + (nz + z) % nz] += col[nz + m + z];
+                    }
+                memcpy(f + k * nxyz + (i * s->ny + j) * nz, col + m, sizeof(double) * nz);
+            }
+}
+
+static void filter_tile(const Stencil *s, i64 t, const double *u, double weight, double *restrict buf,
+                        i64 *ia_list, i64 *ib_list, double *part) {
+    i64 x0, x1, y0, y1, m = s->m, nz = s->nz, nzb = column_length(s), ty = s->ty, row_bytes = s->row_bytes;
+    const void *rows = s->rows;
+    tile_bounds(s, t, &x0, &x1, &y0, &y1);
+    i64 stride = component_stride(s), nxyz = s->nx * s->ny * nz;
+    /* the tile's columns with their periodic ghosts (m below, m above; m may exceed nz) */
+    for (int k = 0; k < 3; k++)
+        for (i64 i = x0; i < x1; i++)
+            for (i64 j = y0; j < y1; j++) {
+                double *col = column(buf, i, j, x0, y0, ty, nzb) + k * stride;
+                const double *src = u + k * nxyz + (i * s->ny + j) * nz;
+                memcpy(col + m, src, sizeof(double) * nz);
+                if (m <= nz) {
+                    memcpy(col, src + nz - m, sizeof(double) * m);
+                    memcpy(col + nz + m, src, sizeof(double) * m);
+                } else
+                    for (i64 z = 0; z < m; z++) {
+                        col[z] = src[((z - m) % nz + nz) % nz];
+                        col[nz + m + z] = src[z % nz];
+                    }
+            }
+    for (i64 q = s->tile_start[t]; q < s->tile_start[t + 1]; q++) {
+        i64 p = s->tile_particles[q];
+        double cm = weight * s->norm_m[p], cd = weight * s->norm_d[p];
+        const double *ezm = AT3(s->mono, s, 2, p), *ezd = AT3(s->dip, s, 2, p), *ezz = s->dipz + p * m;
+        const double *mx = AT3(s->mono, s, 0, p), *my = AT3(s->mono, s, 1, p);
+        const double *qx = AT3(s->dip, s, 0, p), *qy = AT3(s->dip, s, 1, p);
+        const double *sx = AT3(s->disp, s, 0, p), *sy = AT3(s->disp, s, 1, p);
+        const i64 *ix = AT3(s->index, s, 0, p), *iy = AT3(s->index, s, 1, p);
+        i64 zoff = s->start[3 * p + 2] + m;
+        i64 na = in_tile(s, 0, p, x0, x1, ia_list), nb = in_tile(s, 1, p, y0, y1, ib_list);
+        acc_t acc[12];
+        memset(acc, 0, sizeof acc);
+        for (i64 a_ = 0; a_ < na; a_++) {
+            i64 ia = ia_list[a_];
+            double gmx = cm * mx[ia], gdx = cd * qx[ia], dx = sx[ia];
+            const double *slab = buf + (ix[ia] - x0) * ty * nzb;
+            for (i64 b_ = 0; b_ < nb; b_++) {
+                i64 ib = ib_list[b_];
+                i64 k0, k1, d0, d1;
+                row_of(rows, row_bytes, m, p, ia, ib, &k0, &k1, &d0, &d1);
+                if (k1 <= k0) continue;
+                double gm = gmx * my[ib], gd = gdx * qy[ib];
+                filter_row(slab + (iy[ib] - y0) * nzb, zoff, stride, ezm, ezd, ezz, k0, k1, d0, d1, gm, gd * dx,
+                           gd * sy[ib], gd, acc);
+            }
+        }
+        filter_sums(acc, part + 12 * q);
+    }
+}
+
+/* Doubles of one thread's tile buffer (3 components at component_stride apart). */
+i64 fcm_scratch_doubles(const Stencil *s) { return 3 * component_stride(s) + 8; }
+
+/* The 64-byte aligned start of a thread's part of the scratch. */
+static double *aligned_part(double *scratch, i64 per, int me) {
+    uintptr_t a = (uintptr_t)(scratch + me * per);
+    return (double *)((a + 63) & ~(uintptr_t)63);
+}
+
+/* f (3,nx,ny,nz) = the force density of eq 2-9.  scratch: threads x fcm_scratch_doubles doubles;
+ * ilist: threads x 2m integers. */
+void fcm_spread(const Stencil *s, const double *force, const double *gs, int use_f, int use_g, double *f,
+                double *scratch, i64 *ilist, int threads) {
+    i64 per = fcm_scratch_doubles(s);
+    #pragma omp parallel num_threads(threads)
+    {
+        int me = omp_get_thread_num();
+        double *buf = aligned_part(scratch, per, me);
+        i64 *ia = ilist + 2 * s->m * me, *ib = ia + s->m;
+        #pragma omp for schedule(dynamic, 1)
+        for (i64 t = 0; t < s->ntiles; t++)
+            spread_tile(s, t, force, gs, use_f, use_g, buf, ia, ib, f);
+    }
+}
+
+/* vel (N,3), amom (N,3,3): the filtered moments of u (3,nx,ny,nz); part (E,12) per-tile sums.
+ * particle_start/particle_entries: each particle's entries of tile_particles, in a fixed order. */
+void fcm_filter(const Stencil *s, const i64 *particle_start, const i64 *particle_entries, double weight,
+                const double *u, double *part, double *vel, double *amom, double *scratch, i64 *ilist, int threads) {
+    i64 per = fcm_scratch_doubles(s);
+    #pragma omp parallel num_threads(threads)
+    {
+        int me = omp_get_thread_num();
+        double *buf = aligned_part(scratch, per, me);
+        i64 *ia = ilist + 2 * s->m * me, *ib = ia + s->m;
+        #pragma omp for schedule(dynamic, 1)
+        for (i64 t = 0; t < s->ntiles; t++)
+            filter_tile(s, t, u, weight, buf, ia, ib, part);
+        #pragma omp for
+        for (i64 p = 0; p < s->n; p++) {
+            double acc[12] = {0};
+            for (i64 r = particle_start[p]; r < particle_start[p + 1]; r++)
+                for (int k = 0; k < 12; k++) acc[k] += part[12 * particle_entries[r] + k];
+            for (int k = 0; k < 3; k++) vel[3 * p + k] = acc[k];
+            for (int k = 0; k < 9; k++) amom[9 * p + k] = acc[3 + k];
+        }
+    }
+}

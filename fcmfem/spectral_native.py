@@ -1,0 +1,211 @@
+"""The compiled (C, AVX2) spreading and filtering of the spectral FCM, and its build.
+
+``native/spectral_simd.c`` computes what ``spectral_kernels.spread`` and ``spectral_kernels.filter``
+compute, from the same stencils, with 4-wide vectors along the grid's z rows and one cached tile
+buffer per thread (the file's header says why).  It is compiled once per machine with the C
+compiler DOLFINx already needs (``cc``, OpenMP) into a cache directory keyed by the source, the
+flags and the CPU, and loaded with ctypes.  Where it cannot be built (no compiler) the backend
+keeps the numba kernels and says so once in the log; ``FCMFEM_NATIVE=0`` chooses them on purpose.
+
+Environment:
+    FCMFEM_NATIVE: "0" to use the numba kernels.
+    FCMFEM_CACHE: cache directory (default ``$XDG_CACHE_HOME/fcmfem`` or ``~/.cache/fcmfem``).
+    CC: the C compiler (default ``cc``).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import logging
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .spectral_stencils import Stencils
+
+log = logging.getLogger(__name__)
+
+SOURCE = Path(__file__).resolve().parent / "native" / "spectral_simd.c"
+FLAGS = ("-O3", "-march=native", "-fopenmp", "-shared", "-fPIC", "-std=c11")
+#: The interface version the source declares (``fcm_native_version``).
+VERSION = 5
+
+_P = ctypes.c_void_p
+_I = ctypes.c_int64
+
+
+#: Stencils arrays the C struct points into, in its field order.
+_ARRAYS = ("tile_start", "tile_particles", "start", "count", "index", "disp", "mono", "dip", "dipz", "norm_m",
+           "norm_d", "rows")
+
+
+_DTYPES = {"tile_start": np.int64, "tile_particles": np.int64, "start": np.int64, "count": np.int64,
+           "index": np.int64}
+
+
+class _Stencil(ctypes.Structure):
+    """Mirror of the C ``Stencil`` struct: grid sizes and pointers into a :class:`Stencils`."""
+
+    _fields_ = [(name, _I) for name in ("nx", "ny", "nz", "n", "m", "tx", "ty", "ntiles")] + [
+        (name, _P) for name in _ARRAYS] + [("row_bytes", _I)]
+
+
+_LIB: ctypes.CDLL | None = None
+_TRIED = False
+
+
+def cache_dir() -> Path:
+    """Where compiled kernels are kept."""
+    if os.environ.get("FCMFEM_CACHE"):
+        return Path(os.environ["FCMFEM_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "fcmfem"
+
+
+def _cpu_key() -> str:
+    """The CPU's model and flags (``-march=native`` code is only valid on the CPU it was built for)."""
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+        lines = [ln for ln in text.splitlines() if ln.startswith(("model name", "flags"))]
+        return "\n".join(sorted(set(lines)))
+    except OSError:
+        return platform.processor() or platform.machine()
+
+
+def library_path(compiler: str) -> Path:
+    """Cache path of the library built from this source with these flags on this CPU."""
+    key = hashlib.sha256()
+    for part in (SOURCE.read_bytes(), " ".join((compiler,) + FLAGS).encode(), _cpu_key().encode()):
+        key.update(part)
+    return cache_dir() / f"spectral_simd-{key.hexdigest()[:16]}.so"
+
+
+def build(compiler: str | None = None) -> Path:
+    """Compile the kernels (if not cached) and return the library's path; raises RuntimeError on failure."""
+    cc = compiler or os.environ.get("CC", "cc")
+    if shutil.which(cc) is None:
+        raise RuntimeError(f"no C compiler {cc!r} on PATH")
+    path = library_path(cc)
+    if path.exists():
+        return path
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # build beside the target and rename: concurrent processes (mpirun) never load half a file
+    fd, tmp = tempfile.mkstemp(suffix=".so", dir=path.parent)
+    os.close(fd)
+    try:
+        proc = subprocess.run([cc, *FLAGS, str(SOURCE), "-o", tmp], capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise RuntimeError(f"{cc} failed on {SOURCE.name}: {proc.stderr.strip()[:2000]}")
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    log.info("compiled %s -> %s", SOURCE.name, path)
+    return path
+
+
+def _load() -> ctypes.CDLL:
+    lib = ctypes.CDLL(str(build()))
+    if lib.fcm_native_version() != VERSION:
+        raise RuntimeError(f"{SOURCE.name} declares interface {lib.fcm_native_version()}, expected {VERSION}")
+    sp = ctypes.POINTER(_Stencil)
+    lib.fcm_scratch_doubles.argtypes = [sp]
+    lib.fcm_scratch_doubles.restype = _I
+    lib.fcm_spread.argtypes = [sp, _P, _P, ctypes.c_int, ctypes.c_int, _P, _P, _P, ctypes.c_int]
+    lib.fcm_spread.restype = None
+    lib.fcm_filter.argtypes = [sp, _P, _P, ctypes.c_double, _P, _P, _P, _P, _P, _P, ctypes.c_int]
+    lib.fcm_filter.restype = None
+    return lib
+
+
+def library() -> ctypes.CDLL | None:
+    """The loaded kernels, or None where they are switched off or cannot be built (logged once)."""
+    global _LIB, _TRIED
+    if not _TRIED:
+        _TRIED = True
+        if os.environ.get("FCMFEM_NATIVE", "1") == "0":
+            log.info("FCMFEM_NATIVE=0: spectral spreading and filtering use the numba kernels")
+        else:
+            try:
+                _LIB = _load()
+            except (OSError, RuntimeError) as exc:
+                log.warning("compiled spectral kernels unavailable (%s); using the numba kernels", exc)
+    return _LIB
+
+
+def available() -> bool:
+    """True when the compiled kernels are in use."""
+    return library() is not None
+
+
+def _ptr(a: np.ndarray) -> int:
+    return a.ctypes.data
+
+
+def stencil_struct(st: Stencils, grid: tuple[int, int, int]) -> _Stencil:
+    """The C view of st on a grid (no copies: st must outlive the call)."""
+    for name in _ARRAYS:
+        a = getattr(st, name)
+        want = (np.uint8, np.int16) if name == "rows" else (_DTYPES.get(name, np.float64),)
+        if not a.flags.c_contiguous or a.dtype not in [np.dtype(w) for w in want]:
+            raise ValueError(f"stencil array {name} must be C-contiguous {' or '.join(w.__name__ for w in want)}")
+    if st.disp.shape[2] % 4:
+        raise ValueError(f"stencil window width {st.disp.shape[2]} must be a multiple of 4")
+    s = _Stencil(grid[0], grid[1], grid[2], st.n, st.disp.shape[2], st.tile_shape[0], st.tile_shape[1],
+                 st.tile_start.size - 1)
+    for name in _ARRAYS:
+        setattr(s, name, _ptr(getattr(st, name)))
+    s.row_bytes = st.rows.dtype.itemsize
+    return s
+
+
+class Scratch:
+    """Per-thread tile buffers and index lists, kept between calls (a backend owns one)."""
+
+    def __init__(self) -> None:
+        self.buffers = np.empty(0)
+        self.lists = np.empty(0, np.int64)
+
+    def get(self, s: _Stencil, threads: int) -> tuple[np.ndarray, np.ndarray]:
+        """Buffers for ``threads`` threads on stencil s, grown when too small."""
+        need = int(library().fcm_scratch_doubles(ctypes.byref(s))) * threads
+        if self.buffers.size < need:
+            self.buffers = np.zeros(need)  # zeros: lanes a block masks out still read finite values
+        if self.lists.size < 2 * s.m * threads:
+            self.lists = np.empty(2 * s.m * threads, np.int64)
+        return self.buffers, self.lists
+
+
+def spread(st: Stencils, force: np.ndarray, gs: np.ndarray, use_f: bool, use_g: bool, f: np.ndarray,
+           threads: int, scratch: Scratch) -> None:
+    """f (3,nx,ny,nz) = eq 2-9 from force (N,3) and gs (N,3,3) = -G/sigma'^2 in kernel order."""
+    force, gs = np.ascontiguousarray(force, dtype=float), np.ascontiguousarray(gs, dtype=float)
+    if not f.flags.c_contiguous:
+        raise ValueError("the force grid must be C-contiguous")
+    s = stencil_struct(st, f.shape[1:])
+    buf, lists = scratch.get(s, threads)
+    library().fcm_spread(ctypes.byref(s), _ptr(force), _ptr(gs), int(use_f), int(use_g), _ptr(f), _ptr(buf),
+                         _ptr(lists), int(threads))
+
+
+def filter(st: Stencils, u: np.ndarray, weight: float, vel: np.ndarray, amom: np.ndarray, threads: int,
+           scratch: Scratch) -> None:
+    """vel (N,3) = V, amom (N,3,3) = A of ``spectral_kernels.filter`` for the grid velocity u (3,nx,ny,nz)."""
+    u = np.ascontiguousarray(u, dtype=float)
+    s = stencil_struct(st, u.shape[1:])
+    buf, lists = scratch.get(s, threads)
+    part = np.empty((st.tile_particles.size, 12))
+    library().fcm_filter(ctypes.byref(s), _ptr(st.particle_start), _ptr(st.particle_entries), float(weight), _ptr(u),
+                         _ptr(part), _ptr(vel), _ptr(amom), _ptr(buf), _ptr(lists), int(threads))
+
+
+if __name__ == "__main__":
+    # scripts/setup.sh: build (or find) the library now, so that no run pays for the compiler
+    logging.basicConfig(level=logging.INFO, format="setup: %(message)s")
+    print(f"setup: compiled spectral kernels at {build()}")
