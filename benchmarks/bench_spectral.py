@@ -15,10 +15,14 @@ Tables:
      to the RMS of the quantity, against a 9-sigma reference solve of the same scene (random F
      and G), for monopole truncations 6 (default), 5, 4 sigma and dipole balls of 6, 6.5, 7 sigma';
   3. spreading and filtering time against N on the same grid (linear: flat time per particle);
+  2b. the total error of the default and of cheaper truncations against converged FCM (a grid
+     twice as fine, 8 sigma): the grid's own error is in it;
   4. a user's run: ``fcmfem run benchmarks/spectral_cost.toml`` (a sheared random suspension,
      phi = 0.15, rigidity iteration) in a subprocess at NUMBA_NUM_THREADS = 1 and 2, three times
      with the compiled kernels and once with FCMFEM_NATIVE=0, reading timing.solve_s /
-     solver.solves and the backend's phases and bare-FFT time from results.json.
+     solver.solves and the backend's phases and bare-FFT time from results.json;
+  5. the floor: the FMA instructions of spreading and filtering at this CPU's peak rate
+     (benchmarks/fma_rate.c) plus the measured FFTs and projection, against the bare FFTs.
 
 Every kernel time is the smallest of several repeats (the machine is shared; the minimum is the
 least disturbed); the user's run is one run, as a user would see it.  Writes
@@ -35,6 +39,7 @@ import json
 import math
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import time
@@ -165,7 +170,7 @@ def user_runs(n_grid: int, out_root: Path) -> list[dict]:
         cmd_base += ["--set", f"domain.size=[{n_grid}.0,{n_grid}.0,{n_grid}.0]", "--set", f"solver.grid=[{n_grid},{n_grid},{n_grid}]"]
     print(f"\n4. a user's run: {' '.join(cmd_base[1:])} --out {out_root}/w<workers>, NUMBA_NUM_THREADS = workers")
     print(f"{'kernels':>7} {'workers':>7} {'N':>5} {'solves':>6} {'solve_s':>8} {'per_solve':>9} {'backend':>8} "
-          f"{'bare_fft':>8} {'user_ratio':>10} {'backend_ratio':>13}")
+          f"{'bare_fft':>8} {'user_ratio':>10} {'backend_ratio':>13} {'own_fft_ratio':>13}")
     rows = []
     for workers, run in [(w, k) for w in WORKERS for k in range(USER_RUNS + 1)]:
         native = run < USER_RUNS
@@ -179,11 +184,79 @@ def user_runs(n_grid: int, out_root: Path) -> list[dict]:
                "rigidity_iterations": solver["rigidity_iterations"], "solve_s": timing["solve_s"],
                "per_solve_s": per_solve, "backend_mean_s": solver["mean_timings_s"]["total"],
                "mean_timings_s": solver["mean_timings_s"], "bare_fft_s": solver["bare_fft_s"],
-               "user_ratio": per_solve / solver["bare_fft_s"], "backend_ratio": solver["solve_over_bare_fft"]}
+               "user_ratio": per_solve / solver["bare_fft_s"], "backend_ratio": solver["solve_over_bare_fft"],
+               "own_fft_ratio": per_solve / (solver["mean_timings_s"]["forward_fft"]
+                                             + solver["mean_timings_s"]["inverse_fft"])}
         print(f"{row['kernels']:>7} {workers:>7} {row['particles']:>5} {row['solves']:>6} {row['solve_s']:>8.3f} {per_solve:>9.4f} "
-              f"{row['backend_mean_s']:>8.4f} {row['bare_fft_s']:>8.4f} {row['user_ratio']:>10.2f} {row['backend_ratio']:>13.2f}")
+              f"{row['backend_mean_s']:>8.4f} {row['bare_fft_s']:>8.4f} {row['user_ratio']:>10.2f} {row['backend_ratio']:>13.2f} {row['own_fft_ratio']:>13.2f}")
         rows.append(row)
     return rows
+
+
+REFERENCE_GRID_FACTOR = 2  # table 2b: the converged reference is this much finer per axis
+GRID_ERROR_CASES = ((6.0, None), (6.0, 6.5), (6.0, 7.0), (5.5, None))
+
+
+def grid_error_table(n_grid: int, count: int) -> list[dict]:
+    """Total error of each truncation against converged FCM: a grid twice as fine, 8 sigma.
+
+    Table 2 compares truncations on one grid; here the grid's own error is in too, which for
+    Omega and E at sigma = 1.5 dx is larger than any truncation's.
+    """
+    side, radius, pos, force, dipole = scene(n_grid, count)
+    radii = np.full(count, radius)
+    fine = REFERENCE_GRID_FACTOR * n_grid
+    ref = SpectralBackend([side] * 3, 1.0, (fine,) * 3, truncation=8.0, workers=2, time_fft=False).solve(
+        pos, radii, force, dipole)
+    print(f"\n2b. total error against converged FCM ({fine}^3, 8 sigma): max over particles / RMS")
+    print(f"{'trunc':>6} {'dipole':>7} {'V':>9} {'Omega':>9} {'E':>9}")
+    rows = []
+    for trunc, dip in GRID_ERROR_CASES:
+        m = SpectralBackend([side] * 3, 1.0, (n_grid,) * 3, truncation=trunc, dipole_truncation=dip, workers=2,
+                            time_fft=False).solve(pos, radii, force, dipole)
+        errs = [float(np.abs(a - b).max() / np.sqrt(np.mean(b**2)))
+                for a, b in ((m.velocity, ref.velocity), (m.angular_velocity, ref.angular_velocity), (m.strain, ref.strain))]
+        label = "-" if dip is None else f"{dip:.1f}'"
+        print(f"{trunc:>6.1f} {label:>7} " + " ".join(f"{e:>9.1e}" for e in errs))
+        rows.append({"truncation": trunc, "dipole_truncation": dip, "error_V": errs[0], "error_Omega": errs[1],
+                     "error_E": errs[2]})
+    return rows
+
+
+#: FMA instructions (4 doubles) per 4-point block: the G-only spread adds b ezd + c ezz to 3
+#: components (6), the filter sums u ezm, u ezd, u ezz for 3 components (9).
+SPREAD_G_FMA, FILTER_FMA = 6, 9
+
+
+def floor_table(phases: list[dict], points: float, out_dir: Path) -> dict | None:
+    """The least a G-only product can cost here: its FFTs and projection as measured, plus the
+    FMAs of spreading and filtering at this CPU's peak rate (``fma_rate.c``), over the bare FFTs."""
+    cc = shutil.which(os.environ.get("CC", "cc"))
+    if cc is None:
+        print("\n5. floor: no C compiler, skipped")
+        return None
+    exe = out_dir / "fma_rate"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    subprocess.run([cc, "-O2", "-march=native", str(ROOT / "benchmarks" / "fma_rate.c"), "-o", str(exe)], check=True)
+    rate = float(subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split()[0])
+    instr = points / 4.0 * (SPREAD_G_FMA + FILTER_FMA)
+    print(f"\n5. floor of a G-only product: FMA rate {rate / 1e9:.2f} G instr/s per core; spreading + filtering "
+          f"{points:.3g} points = {instr:.3g} FMA instructions per solve")
+    print(f"{'workers':>7} {'fma_s':>7} {'kernels_s':>9} {'of_peak':>7} {'fft+proj':>8} {'bare_fft':>8} {'floor':>6} {'measured':>8}")
+    rows = []
+    for workers in WORKERS:
+        ph = next(r for r in phases if r["kernels"] == "native" and r["workers"] == workers and r["solve"] == "G cached")
+        b = ph["phases_s"]
+        fma_s = instr / (rate * workers)
+        kern = b["spread"] + b["filter"]
+        fixed = b["forward_fft"] + b["inverse_fft"] + b["project"]
+        floor = (fixed + fma_s) / ph["bare_fft_s"]
+        print(f"{workers:>7} {fma_s:>7.4f} {kern:>9.4f} {fma_s / kern:>7.0%} {fixed:>8.4f} {ph['bare_fft_s']:>8.4f} "
+              f"{floor:>6.2f} {ph['ratio']:>8.2f}")
+        rows.append({"workers": workers, "fma_s": fma_s, "kernels_s": kern, "fraction_of_peak": fma_s / kern,
+                     "fft_project_s": fixed, "bare_fft_s": ph["bare_fft_s"], "floor_ratio": floor,
+                     "measured_ratio": ph["ratio"]})
+    return {"fma_instructions_per_s": rate, "points": points, "fma_instructions": instr, "rows": rows}
 
 
 def median_runs(runs: list[dict]) -> list[dict]:
@@ -248,9 +321,12 @@ def main() -> None:
         "command": command, "machine": machine, "grid": n_grid, "particles": count, "phi": phi,
         "phases": phase_table(n_grid, count, repeats),
         "accuracy": accuracy_table(n_grid, count, repeats),
+        "grid_error": grid_error_table(n_grid, count),
         "linearity": linearity_table(n_grid, [count // 8, count // 4, count // 2, count], repeats),
         "user_runs": user_runs(n_grid, args.out),
     }
+    default = next(r for r in data["accuracy"] if r["truncation"] == defaults.TRUNCATION and r["dipole_truncation"] is None)
+    data["floor"] = floor_table(data["phases"], default["points_per_particle"] * count, args.out)
     print(f"\nbenchmark wall time {time.perf_counter() - t0:.0f} s")
     # the docs carry the full size only; --quick writes next to its runs
     data_path = args.out / "spectral_cost.json" if args.quick else ROOT / "docs" / "data" / "spectral_cost.json"

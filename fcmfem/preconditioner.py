@@ -156,6 +156,20 @@ def backend_geometry(backend) -> "PeriodicBox | CouetteSlab | None":
     return PeriodicBox(size=size) if kind == "periodic" else CouetteSlab(size=size)
 
 
+def positive_definite_above(blocks: np.ndarray, floor: np.ndarray) -> np.ndarray:
+    """(B,) True where the symmetric blocks (B,n,n) have their smallest eigenvalue above floor (B,).
+
+    One batched Cholesky of blocks - floor I answers for all blocks when all pass (the usual
+    case, 4x cheaper than the eigenvalues); the eigenvalues decide only when one fails.
+    """
+    shifted = blocks - floor[:, None, None] * np.eye(blocks.shape[1])
+    try:
+        np.linalg.cholesky(shifted)
+        return np.ones(blocks.shape[0], dtype=bool)
+    except np.linalg.LinAlgError:
+        return np.linalg.eigvalsh(blocks)[:, 0] > floor
+
+
 def pair_preconditioner(backend, positions: np.ndarray, radii: np.ndarray, viscosity: float,
                         range_radii: float = PAIR_RANGE) -> PairPreconditioner:
     """Block Jacobi over a greedy matching of the closest pairs (in mean radii) of the backend's geometry.
@@ -195,7 +209,7 @@ def pair_preconditioner(backend, positions: np.ndarray, radii: np.ndarray, visco
     blocks[:, 5:, :5] = np.transpose(k, (0, 2, 1))
     # SPD by construction (principal blocks of the unbounded two-sphere operator); the check
     # guards the quadrature for coincident centres
-    ok = np.linalg.eigvalsh(blocks)[:, 0] > 1e-8 * diagonal[i]
+    ok = positive_definite_above(blocks, 1e-8 * diagonal[i])
     if not np.all(ok):
         log.debug("pair preconditioner: %d blocks not positive definite, left diagonal", int(np.sum(~ok)))
     return PairPreconditioner(diagonal, i[ok], j[ok], np.linalg.inv(blocks[ok]))

@@ -301,9 +301,14 @@ class SpectralBackend:
         ``mean_timings_s`` are the phases averaged over this backend's solves (the stencils
         phase counts only the solves that rebuilt them); ``bare_fft_s`` the 3 forward + 3
         inverse FFTs alone, timed at construction; ``solve_over_bare_fft`` their ratio.
+        ``solve_over_own_fft`` is the mean solve over the mean of its own FFT phases (the same
+        six transforms, timed inside the same solves): on a machine whose speed drifts between
+        the construction and the solves it is the steadier measure of what the solve adds.
         """
         mean = self.timings_sum.as_dict(1.0 / self.solves) if self.solves else SolveTimings().as_dict()
         ratio = mean["total"] / self.bare_fft_s if self.solves and self.bare_fft_s else None
+        own_fft = mean["forward_fft"] + mean["inverse_fft"]
+        own = mean["total"] / own_fft if self.solves and own_fft > 0.0 else None
         return {
             "backend": "spectral",
             "grid": list(self.grid),
@@ -319,6 +324,7 @@ class SpectralBackend:
             "mean_timings_s": mean,
             "bare_fft_s": self.bare_fft_s,
             "solve_over_bare_fft": ratio,
+            "solve_over_own_fft": own,
         }
 
     def warnings(self, positions: np.ndarray, radii: np.ndarray) -> list[str]:

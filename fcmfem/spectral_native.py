@@ -34,7 +34,7 @@ log = logging.getLogger(__name__)
 SOURCE = Path(__file__).resolve().parent / "native" / "spectral_simd.c"
 FLAGS = ("-O3", "-march=native", "-fopenmp", "-shared", "-fPIC", "-std=c11")
 #: The interface version the source declares (``fcm_native_version``).
-VERSION = 5
+VERSION = 6
 
 _P = ctypes.c_void_p
 _I = ctypes.c_int64

@@ -13,7 +13,7 @@ from fcmfem.dynamics import FCMModel, integrate
 from fcmfem.forcing import dipole_tensor, from_traceless5, to_traceless5
 from fcmfem.mobility import ShearFlow, solve_mobility, strain_scale
 from fcmfem.placement import random_positions
-from fcmfem.preconditioner import pair_block, pair_preconditioner
+from fcmfem.preconditioner import pair_block, pair_preconditioner, positive_definite_above
 from fcmfem.run import run_table
 from fcmfem.spectral import SpectralBackend
 
@@ -225,3 +225,14 @@ def test_preconditioned_and_plain_cg_agree_and_an_overlapping_pair_costs_little(
     # M^-1 A = I up to the third sphere's coupling and the images: measured 6 iterations to 1e-6
     # against plain CG's 12
     assert fast.iterations <= 7 and fast.iterations < plain.iterations
+
+
+def test_positive_definite_check_agrees_with_the_eigenvalues():
+    """The batched Cholesky shortcut gives the eigenvalue test's answer block by block, passing or not."""
+    rng = np.random.default_rng(8)
+    a = rng.normal(size=(50, 10, 10))
+    blocks = a @ np.transpose(a, (0, 2, 1)) + 0.5 * np.eye(10)
+    floor = np.linalg.eigvalsh(blocks)[:, 0] * rng.choice([0.5, 2.0], 50)  # half above, half below
+    floor[:10] = 1e-8
+    assert positive_definite_above(blocks[:10], floor[:10]).all()  # the shortcut's path
+    assert np.array_equal(positive_definite_above(blocks, floor), np.linalg.eigvalsh(blocks)[:, 0] > floor)

@@ -543,6 +543,9 @@ def test_fields_and_report():
     # the cost a run saw: mean phases, the bare FFTs timed at construction and their ratio
     assert rep["bare_fft_s"] > 0 and rep["mean_timings_s"]["total"] > 0
     assert rep["solve_over_bare_fft"] == pytest.approx(rep["mean_timings_s"]["total"] / rep["bare_fft_s"])
+    own = rep["mean_timings_s"]["forward_fft"] + rep["mean_timings_s"]["inverse_fft"]
+    assert rep["solve_over_own_fft"] == pytest.approx(rep["mean_timings_s"]["total"] / own)
+    assert rep["kernels"] in ("native", "numba")
 
 
 def test_warnings():

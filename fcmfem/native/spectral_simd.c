@@ -41,7 +41,7 @@
 typedef int64_t i64;
 
 /* Version of this file's interface; the Python loader checks it. */
-int fcm_native_version(void) { return 5; }
+int fcm_native_version(void) { return 6; }
 
 /* Read-only inputs shared by spread and filter; all arrays C-contiguous, particles in kernel order. */
 typedef struct {
@@ -102,13 +102,6 @@ static inline void row_of(const void *rows, i64 row_bytes, i64 m, i64 p, i64 ia,
 /* One row: blocks of 4 window positions covering [lo, hi)                                    */
 /* ------------------------------------------------------------------------------------------ */
 
-#ifdef __AVX2__
-/* Lanes of block base (window positions base..base+3) inside [a, b): all-ones, else zero. */
-static inline __m256d lanes_in(__m256d pos, double a, double b) {
-    return _mm256_and_pd(_mm256_cmp_pd(pos, _mm256_set1_pd(a), _CMP_GE_OQ),
-                         _mm256_cmp_pd(pos, _mm256_set1_pd(b), _CMP_LT_OQ));
-}
-#endif
 
 /* Terms a spread adds: the monopole a ezm on [k0, k1), the dipole b ezd + c ezz on [d0, d1). */
 enum { TERMS_MONO = 1, TERMS_DIP = 2, TERMS_BOTH = 3 };
@@ -129,27 +122,29 @@ static inline __attribute__((always_inline)) void spread_row(
         b0 = _mm256_set1_pd(b[0]); b1 = _mm256_set1_pd(b[1]); b2 = _mm256_set1_pd(b[2]);
         c0 = _mm256_set1_pd(c[0]); c1 = _mm256_set1_pd(c[1]); c2 = _mm256_set1_pd(c[2]);
     }
-    /* blocks aligned in the buffer (32 bytes), so t, the window position, may start below 0:
-     * the profiles' edge blocks are read with masked loads, which never touch masked lanes */
-    for (i64 g = (zoff + lo) & ~(i64)3; g < zoff + hi; g += 4) {
+    /* Blocks aligned in the buffer (32 bytes), from the first block of the row's range to its
+     * last, every block masked: the trip count and the branches are the same for every row of a
+     * particle's range length, and a mispredicted branch costs more than a masked block.  The
+     * window position t of a block may start below 0; masked loads never touch masked lanes. */
+    __m256d lo_m = _mm256_set1_pd((double)k0), hi_m = _mm256_set1_pd((double)k1);
+    __m256d lo_d = _mm256_set1_pd((double)d0), hi_d = _mm256_set1_pd((double)d1);
+    i64 g = (zoff + lo) & ~(i64)3;
+    __m256d pos = _mm256_add_pd(_mm256_set1_pd((double)(g - zoff)), step);
+    const __m256d four = _mm256_set1_pd(4.0);
+    for (; g < zoff + hi; g += 4, pos = _mm256_add_pd(pos, four)) {
         i64 t = g - zoff;
         double *p0 = base + g, *p1 = p0 + stride, *p2 = p1 + stride;
         __m256d f0 = _mm256_load_pd(p0), f1 = _mm256_load_pd(p1), f2 = _mm256_load_pd(p2);
-        __m256d pos = _mm256_add_pd(_mm256_set1_pd((double)t), step);
         if (terms & TERMS_MONO) {
-            __m256d u = (t < k0 || t + 4 > k1)
-                ? _mm256_maskload_pd(ezm + t, _mm256_castpd_si256(lanes_in(pos, (double)k0, (double)k1)))
-                : _mm256_loadu_pd(ezm + t);
+            __m256i in = _mm256_castpd_si256(_mm256_and_pd(_mm256_cmp_pd(pos, lo_m, _CMP_GE_OQ),
+                                                           _mm256_cmp_pd(pos, hi_m, _CMP_LT_OQ)));
+            __m256d u = _mm256_maskload_pd(ezm + t, in);
             f0 = _mm256_fmadd_pd(a0, u, f0); f1 = _mm256_fmadd_pd(a1, u, f1); f2 = _mm256_fmadd_pd(a2, u, f2);
         }
-        if ((terms & TERMS_DIP) && t + 4 > d0 && t < d1) {
-            __m256d v, w;
-            if (t < d0 || t + 4 > d1) {
-                __m256i in = _mm256_castpd_si256(lanes_in(pos, (double)d0, (double)d1));
-                v = _mm256_maskload_pd(ezd + t, in); w = _mm256_maskload_pd(ezz + t, in);
-            } else {
-                v = _mm256_loadu_pd(ezd + t); w = _mm256_loadu_pd(ezz + t);
-            }
+        if (terms & TERMS_DIP) {
+            __m256i in = _mm256_castpd_si256(_mm256_and_pd(_mm256_cmp_pd(pos, lo_d, _CMP_GE_OQ),
+                                                           _mm256_cmp_pd(pos, hi_d, _CMP_LT_OQ)));
+            __m256d v = _mm256_maskload_pd(ezd + t, in), w = _mm256_maskload_pd(ezz + t, in);
             f0 = _mm256_fmadd_pd(b0, v, _mm256_fmadd_pd(c0, w, f0));
             f1 = _mm256_fmadd_pd(b1, v, _mm256_fmadd_pd(c1, w, f1));
             f2 = _mm256_fmadd_pd(b2, v, _mm256_fmadd_pd(c2, w, f2));
@@ -186,20 +181,21 @@ static inline void filter_row(const double *restrict base, i64 zoff, i64 stride,
 #ifdef __AVX2__
     const __m256d step = _mm256_set_pd(3.0, 2.0, 1.0, 0.0);
     __m256d m0 = _mm256_setzero_pd(), m1 = m0, m2 = m0, s0 = m0, s1 = m0, s2 = m0, z0 = m0, z1 = m0, z2 = m0;
-    for (i64 g = (zoff + lo) & ~(i64)3; g < zoff + hi; g += 4) { /* aligned blocks, as in spread_row */
+    __m256d lo_m = _mm256_set1_pd((double)k0), hi_m = _mm256_set1_pd((double)k1);
+    __m256d lo_d = _mm256_set1_pd((double)d0), hi_d = _mm256_set1_pd((double)d1);
+    i64 g = (zoff + lo) & ~(i64)3;
+    __m256d pos = _mm256_add_pd(_mm256_set1_pd((double)(g - zoff)), step);
+    const __m256d four = _mm256_set1_pd(4.0);
+    for (; g < zoff + hi; g += 4, pos = _mm256_add_pd(pos, four)) { /* every block masked, as in spread_row */
         i64 t = g - zoff;
-        __m256d pos = _mm256_add_pd(_mm256_set1_pd((double)t), step);
         const double *p0 = base + g;
         __m256d u0 = _mm256_load_pd(p0), u1 = _mm256_load_pd(p0 + stride), u2 = _mm256_load_pd(p0 + 2 * stride);
-        __m256d e, v, w;
-        if (t < k0 || t + 4 > k1) e = _mm256_maskload_pd(ezm + t, _mm256_castpd_si256(lanes_in(pos, (double)k0, (double)k1)));
-        else e = _mm256_loadu_pd(ezm + t);
-        if (t < d0 || t + 4 > d1) {
-            __m256i in = _mm256_castpd_si256(lanes_in(pos, (double)d0, (double)d1));
-            v = _mm256_maskload_pd(ezd + t, in); w = _mm256_maskload_pd(ezz + t, in);
-        } else {
-            v = _mm256_loadu_pd(ezd + t); w = _mm256_loadu_pd(ezz + t);
-        }
+        __m256i in_m = _mm256_castpd_si256(_mm256_and_pd(_mm256_cmp_pd(pos, lo_m, _CMP_GE_OQ),
+                                                         _mm256_cmp_pd(pos, hi_m, _CMP_LT_OQ)));
+        __m256i in_d = _mm256_castpd_si256(_mm256_and_pd(_mm256_cmp_pd(pos, lo_d, _CMP_GE_OQ),
+                                                         _mm256_cmp_pd(pos, hi_d, _CMP_LT_OQ)));
+        __m256d e = _mm256_maskload_pd(ezm + t, in_m);
+        __m256d v = _mm256_maskload_pd(ezd + t, in_d), w = _mm256_maskload_pd(ezz + t, in_d);
         m0 = _mm256_fmadd_pd(u0, e, m0); m1 = _mm256_fmadd_pd(u1, e, m1); m2 = _mm256_fmadd_pd(u2, e, m2);
         s0 = _mm256_fmadd_pd(u0, v, s0); s1 = _mm256_fmadd_pd(u1, v, s1); s2 = _mm256_fmadd_pd(u2, v, s2);
         z0 = _mm256_fmadd_pd(u0, w, z0); z1 = _mm256_fmadd_pd(u1, w, z1); z2 = _mm256_fmadd_pd(u2, w, z2);
