@@ -257,7 +257,8 @@ def spectral_cost_rows(d: dict) -> list[dict]:
         out.append(row(f"spectral solve / bare FFTs in a user's fcmfem run, {r['particles']} spheres, "
                        f"{d['grid']}^3, {r['workers']} worker(s), compiled kernels", "3 rfftn + 3 irfftn of the grid, same run",
                        r["user_ratio"], 1.5, "<= 1.5 (the issue's target)", r["user_ratio"] <= 1.5,
-                       "the FFT-bound floor on this VM is about 1.5x: docs/spectral.md"))
+                       (f"over its own FFT phases {r['own_fft_ratio']:.2f}x; " if "own_fft_ratio" in r else "")
+                       + "the FMA floor here is 1.05-1.5x: docs/spectral.md"))
     return out
 
 

@@ -387,25 +387,25 @@ static void filter_tile(const Stencil *s, i64 t, const double *u, double weight,
 /* Doubles of one thread's tile buffer (3 components at component_stride apart). */
 i64 fcm_scratch_doubles(const Stencil *s) { return 3 * component_stride(s) + 8; }
 
-/* The 64-byte aligned start of a thread's part of the scratch. */
-static double *aligned_part(double *scratch, i64 per, int me) {
-    uintptr_t a = (uintptr_t)(scratch + me * per);
-    return (double *)((a + 63) & ~(uintptr_t)63);
+/* The calling thread's tile buffer (64-byte aligned) and index lists in the scratch arrays. */
+typedef struct { double *buf; i64 *ia, *ib; } Workspace;
+
+static Workspace workspace(const Stencil *s, double *scratch, i64 *ilist) {
+    int me = omp_get_thread_num();
+    uintptr_t a = (uintptr_t)(scratch + me * fcm_scratch_doubles(s));
+    Workspace w = {(double *)((a + 63) & ~(uintptr_t)63), ilist + 2 * s->m * me, ilist + 2 * s->m * me + s->m};
+    return w;
 }
 
 /* f (3,nx,ny,nz) = the force density of eq 2-9.  scratch: threads x fcm_scratch_doubles doubles;
  * ilist: threads x 2m integers. */
 void fcm_spread(const Stencil *s, const double *force, const double *gs, int use_f, int use_g, double *f,
                 double *scratch, i64 *ilist, int threads) {
-    i64 per = fcm_scratch_doubles(s);
     #pragma omp parallel num_threads(threads)
     {
-        int me = omp_get_thread_num();
-        double *buf = aligned_part(scratch, per, me);
-        i64 *ia = ilist + 2 * s->m * me, *ib = ia + s->m;
+        Workspace w = workspace(s, scratch, ilist);
         #pragma omp for schedule(dynamic, 1)
-        for (i64 t = 0; t < s->ntiles; t++)
-            spread_tile(s, t, force, gs, use_f, use_g, buf, ia, ib, f);
+        for (i64 t = 0; t < s->ntiles; t++) spread_tile(s, t, force, gs, use_f, use_g, w.buf, w.ia, w.ib, f);
     }
 }
 
@@ -413,15 +413,11 @@ void fcm_spread(const Stencil *s, const double *force, const double *gs, int use
  * particle_start/particle_entries: each particle's entries of tile_particles, in a fixed order. */
 void fcm_filter(const Stencil *s, const i64 *particle_start, const i64 *particle_entries, double weight,
                 const double *u, double *part, double *vel, double *amom, double *scratch, i64 *ilist, int threads) {
-    i64 per = fcm_scratch_doubles(s);
     #pragma omp parallel num_threads(threads)
     {
-        int me = omp_get_thread_num();
-        double *buf = aligned_part(scratch, per, me);
-        i64 *ia = ilist + 2 * s->m * me, *ib = ia + s->m;
+        Workspace w = workspace(s, scratch, ilist);
         #pragma omp for schedule(dynamic, 1)
-        for (i64 t = 0; t < s->ntiles; t++)
-            filter_tile(s, t, u, weight, buf, ia, ib, part);
+        for (i64 t = 0; t < s->ntiles; t++) filter_tile(s, t, u, weight, w.buf, w.ia, w.ib, part);
         #pragma omp for
         for (i64 p = 0; p < s->n; p++) {
             double acc[12] = {0};
