@@ -98,3 +98,20 @@ def test_asking_for_native_kernels_that_cannot_load_fails(monkeypatch):
     with pytest.raises(RuntimeError, match="compiled spectral kernels"):
         SpectralBackend([8.0] * 3, MU, (16, 16, 16), time_fft=False, native=True)
     assert SpectralBackend([8.0] * 3, MU, (16, 16, 16), time_fft=False).native is False
+
+
+def test_the_portable_build_without_avx2_equals_numba(tmp_path, monkeypatch):
+    """The source's scalar branches (a CPU without AVX2) give the numba kernels' moments too."""
+    monkeypatch.setenv("FCMFEM_CACHE", str(tmp_path))
+    monkeypatch.setattr(spectral_native, "FLAGS", tuple("-march=x86-64" if f == "-march=native" else f
+                                                       for f in spectral_native.FLAGS))
+    monkeypatch.setattr(spectral_native, "_TRIED", False)
+    monkeypatch.setattr(spectral_native, "_LIB", None)
+    size = np.array([20.0, 18.0, 11.0])
+    pos, radii, force, dipole = random_scene(9, 25, size)
+    portable = SpectralBackend(size, MU, (40, 36, 22), workers=2, time_fft=False, native=True)
+    assert spectral_native.library_path(os.environ.get("CC", "cc")).parent == tmp_path
+    got = portable.solve(pos, radii, force, dipole)
+    want = SpectralBackend(size, MU, (40, 36, 22), workers=2, time_fft=False, native=False).solve(pos, radii, force, dipole)
+    for x, y in ((got.velocity, want.velocity), (got.angular_velocity, want.angular_velocity), (got.strain, want.strain)):
+        assert np.abs(x - y).max() <= 1e-13 * np.abs(y).max()
