@@ -26,8 +26,8 @@ Tables:
 
 Every kernel time is the smallest of several repeats (the machine is shared; the minimum is the
 least disturbed); the user's run is one run, as a user would see it.  Writes
-docs/data/spectral_cost.json and docs/img/spectral_cost.png (``--quick``: both under --out).  Expected run time ~5 min
-(``--quick``: 64^3, 500 particles, ~40 s).
+docs/data/spectral_cost.json and docs/img/spectral_cost.png (``--quick``: both under --out).  Expected run time ~1 min
+(``--quick``: 64^3, 500 particles, ~25 s).
 
 Run:  .venv/bin/python benchmarks/bench_spectral.py [--quick]
 """
@@ -69,6 +69,12 @@ def scene(n_grid: int, count: int, seed: int = 0):
     radius = SIGMA_OVER_DX * math.sqrt(math.pi)
     pos = rng.uniform(0.0, side, (count, 3))
     return side, radius, pos, rng.normal(size=(count, 3)), rng.normal(size=(count, 3, 3))
+
+
+def moment_errors(m, ref) -> list[float]:
+    """max |error| over particles relative to the RMS of the reference, for V, Omega and E."""
+    return [float(np.abs(a - b).max() / np.sqrt(np.mean(b**2)))
+            for a, b in ((m.velocity, ref.velocity), (m.angular_velocity, ref.angular_velocity), (m.strain, ref.strain))]
 
 
 def min_phases(be: SpectralBackend, repeats: int, solve) -> dict[str, float]:
@@ -127,8 +133,7 @@ def accuracy_table(n_grid: int, count: int, repeats: int) -> list[dict]:
         best = min_phases(be, repeats, lambda: be.solve(pos, radii, None, dipole))
         st = be.stencils_for(pos, radii)
         mass_out = math.erfc(trunc / math.sqrt(2.0)) + math.sqrt(2.0 / math.pi) * trunc * math.exp(-0.5 * trunc**2)
-        errs = [float(np.abs(a - b).max() / np.sqrt(np.mean(b**2)))
-                for a, b in ((m.velocity, ref.velocity), (m.angular_velocity, ref.angular_velocity), (m.strain, ref.strain))]
+        errs = moment_errors(m, ref)
         label = "-" if dip is None else f"{dip:.1f}'"
         print(f"{trunc:>6.1f} {label:>7} {mass_out:>9.1e} " + " ".join(f"{e:>9.1e}" for e in errs)
               + f" {st.points() / count:>7.0f} {st.dipole_points() / count:>7.0f} {best['spread'] + best['filter']:>7.4f}")
@@ -214,8 +219,7 @@ def grid_error_table(n_grid: int, count: int) -> list[dict]:
     for trunc, dip in GRID_ERROR_CASES:
         m = SpectralBackend([side] * 3, 1.0, (n_grid,) * 3, truncation=trunc, dipole_truncation=dip, workers=2,
                             time_fft=False).solve(pos, radii, force, dipole)
-        errs = [float(np.abs(a - b).max() / np.sqrt(np.mean(b**2)))
-                for a, b in ((m.velocity, ref.velocity), (m.angular_velocity, ref.angular_velocity), (m.strain, ref.strain))]
+        errs = moment_errors(m, ref)
         label = "-" if dip is None else f"{dip:.1f}'"
         print(f"{trunc:>6.1f} {label:>7} " + " ".join(f"{e:>9.1e}" for e in errs))
         rows.append({"truncation": trunc, "dipole_truncation": dip, "error_V": errs[0], "error_Omega": errs[1],

@@ -222,7 +222,7 @@ class SpectralBackend:
         if native and not spectral_native.available():
             raise RuntimeError("the compiled spectral kernels were asked for but cannot be built (see the log)")
         self.native = spectral_native.available() if native is None else bool(native)
-        self._scratch = spectral_native.Scratch()
+        self._scratch = spectral_native.Scratch() if self.native else None
         self.spacing = self.size / np.asarray(self.grid)
         nx, ny, nz = self.grid
         self._kx = 2.0 * np.pi * np.fft.fftfreq(nx, d=self.spacing[0])
@@ -426,12 +426,13 @@ class SpectralBackend:
         """Moments V, Omega, E of a grid velocity u (3,nx,ny,nz) at the stencils' particles (their order)."""
         vel = np.zeros((st.n, 3))
         amom = np.zeros((st.n, 3, 3))
+        weight = float(np.prod(self.spacing))
         if st.n and self.native:
-            spectral_native.filter(st, u, float(np.prod(self.spacing)), vel, amom, self.threads, self._scratch)
+            spectral_native.filter(st, u, weight, vel, amom, self.threads, self._scratch)
         elif st.n:
             spectral_kernels.filter(st.tile_start, st.tile_particles, st.tile_shape, st.particle_start,
                                     st.particle_entries, st.count, st.disp, st.mono, st.dip, st.dipz, st.index,
-                                    st.rows, st.norm_m, st.norm_d, float(np.prod(self.spacing)), u, vel, amom)
+                                    st.rows, st.norm_m, st.norm_d, weight, u, vel, amom)
         omega, strain = velocity_gradient_moments_to(amom / st.env.sigma_dipole[:, None, None] ** 2)
         return Moments(vel, omega, strain if want_strain else None)
 

@@ -40,13 +40,10 @@ _P = ctypes.c_void_p
 _I = ctypes.c_int64
 
 
-#: Stencils arrays the C struct points into, in its field order.
-_ARRAYS = ("tile_start", "tile_particles", "start", "count", "index", "disp", "mono", "dip", "dipz", "norm_m",
-           "norm_d", "rows")
-
-
-_DTYPES = {"tile_start": np.int64, "tile_particles": np.int64, "start": np.int64, "count": np.int64,
-           "index": np.int64}
+#: Stencils arrays the C struct points into, in its field order, with the element types it reads.
+_ARRAYS = {"tile_start": (np.int64,), "tile_particles": (np.int64,), "start": (np.int64,), "count": (np.int64,),
+           "index": (np.int64,), "disp": (np.float64,), "mono": (np.float64,), "dip": (np.float64,),
+           "dipz": (np.float64,), "norm_m": (np.float64,), "norm_d": (np.float64,), "rows": (np.uint8, np.int16)}
 
 
 class _Stencil(ctypes.Structure):
@@ -150,11 +147,10 @@ def _ptr(a: np.ndarray) -> int:
 
 def stencil_struct(st: Stencils, grid: tuple[int, int, int]) -> _Stencil:
     """The C view of st on a grid (no copies: st must outlive the call)."""
-    for name in _ARRAYS:
+    for name, types in _ARRAYS.items():
         a = getattr(st, name)
-        want = (np.uint8, np.int16) if name == "rows" else (_DTYPES.get(name, np.float64),)
-        if not a.flags.c_contiguous or a.dtype not in [np.dtype(w) for w in want]:
-            raise ValueError(f"stencil array {name} must be C-contiguous {' or '.join(w.__name__ for w in want)}")
+        if not a.flags.c_contiguous or a.dtype not in [np.dtype(t) for t in types]:
+            raise ValueError(f"stencil array {name} must be C-contiguous {' or '.join(t.__name__ for t in types)}")
     if st.disp.shape[2] % 4:
         raise ValueError(f"stencil window width {st.disp.shape[2]} must be a multiple of 4")
     s = _Stencil(grid[0], grid[1], grid[2], st.n, st.disp.shape[2], st.tile_shape[0], st.tile_shape[1],

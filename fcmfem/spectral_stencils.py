@@ -24,16 +24,21 @@ from .forcing import Envelopes
 
 #: Width of the Morton-curve cells in grid points (particles within a cell stay together).
 MORTON_CELL_POINTS = 4
-#: Bytes of the force grid one tile holds (3 components, tx x ty columns of nz points): about
-#: half a core's L2 cache here, so a tile stays cached while its particles add their rows.
+#: Bytes of the force grid one tile holds (3 components, tx x ty columns of nz points), so that a
+#: tile stays in cache while its particles add their rows; with the compiled kernels, tiles of 4 to
+#: 16 columns at 128^3 measured the same (docs/spectral.md).
 TILE_BYTES = 1 << 20
 #: The most columns a tile has along x and along y.
 MAX_TILE_COLUMNS = 16
-#: Row table entries are window positions: one byte each while windows have at most 255
-#: points, two bytes beyond.  The table is read once per row and pass, so its size is memory
-#: traffic: 6.4 MB at 4000 spheres and 6 sigma, against 26 MB as int32.
+
+
 def row_dtype(width: int) -> type:
-    """The smallest integer type of the row table of windows ``width`` points wide."""
+    """The smallest integer type of the row table of windows ``width`` points wide.
+
+    The entries are window positions: one byte each while windows have at most 255 points, two
+    bytes beyond.  The table is read once per row and pass, so its size is memory traffic:
+    6.4 MB at 4000 spheres and 6 sigma, against 26 MB as int32.
+    """
     if width <= np.iinfo(np.uint8).max:
         return np.uint8
     if width <= np.iinfo(np.int16).max:

@@ -18,6 +18,7 @@ import pytest
 
 from fcmfem import spectral_native
 from fcmfem.spectral import SpectralBackend
+from fcmfem.spectral_stencils import row_dtype
 
 MU = 0.9
 
@@ -115,3 +116,25 @@ def test_the_portable_build_without_avx2_equals_numba(tmp_path, monkeypatch):
     want = SpectralBackend(size, MU, (40, 36, 22), workers=2, time_fft=False, native=False).solve(pos, radii, force, dipole)
     for x, y in ((got.velocity, want.velocity), (got.angular_velocity, want.angular_velocity), (got.strain, want.strain)):
         assert np.abs(x - y).max() <= 1e-13 * np.abs(y).max()
+
+
+def test_row_tables_of_two_byte_entries_give_the_same_moments():
+    """Windows over 255 points store the row table as int16; the compiled kernels read both widths.
+
+    Such windows need a sphere over 40 grid points wide, so the int16 table of a small scene is
+    made by converting its uint8 one: the same ranges, the other code path.
+    """
+    assert row_dtype(255) is np.uint8 and row_dtype(256) is np.int16
+    with pytest.raises(ValueError, match="exceed"):
+        row_dtype(40000)
+    size = np.array([20.0, 18.0, 11.0])
+    pos, radii, force, dipole = random_scene(4, 25, size)
+    be = SpectralBackend(size, MU, (40, 36, 22), workers=2, time_fft=False, native=True)
+    narrow = be.solve(pos, radii, force, dipole)
+    st = be.stencils_for(pos, radii)
+    assert st.rows.dtype == np.uint8
+    st.rows = st.rows.astype(np.int16)
+    wide = be.solve(pos, radii, force, dipole)
+    for x, y in ((wide.velocity, narrow.velocity), (wide.angular_velocity, narrow.angular_velocity),
+                 (wide.strain, narrow.strain)):
+        assert np.array_equal(x, y)

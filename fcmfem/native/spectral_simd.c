@@ -18,15 +18,15 @@
  *    stays in the core's cache, and the grid is written (spread) or read (filter) once per pass.
  *    The ghosts are folded onto (spread) or copied from (filter) their periodic images.
  *  - A row is cut into 4-point blocks aligned in the buffer (32-byte loads and stores); the
- *    Gaussian z profiles of a row's first and last blocks are read with masked loads limited to
- *    the row's ranges, so the masked lanes add exact zeros and the support is exactly that of the
- *    numba kernels.  The filter keeps its sums 4-wide across a particle's rows.
+ *    Gaussian z profiles of every block are read with masked loads limited to the row's ranges
+ *    (no branch per block), so the masked lanes add exact zeros and the support is exactly that
+ *    of the numba kernels.  The filter keeps its sums 4-wide across a particle's rows.
  *  - Each grid point receives its terms in the tiles' particle order and each particle's filter
  *    sums are added tile by tile in a fixed order, so results do not depend on the thread count.
  *
- * Measured (benchmarks/bench_spectral.py, 4000 spheres on 128^3, 6 sigma, one core): spreading
- * F + G 0.12 -> 0.046 s and filtering 0.114 -> 0.046 s against the numba kernels.  What is left
- * is about half per-row work (ranges, coefficients) and half blocks; rows average 12 points.
+ * Measured (benchmarks/bench_spectral.py, 4000 spheres on 128^3, 6 sigma, one core, both kernel
+ * sets in one run): spreading F + G 0.126 -> 0.037 s and filtering 0.120 -> 0.039 s against the
+ * numba kernels; the FMAs run at 51-62% of this CPU's peak rate (docs/spectral.md, table 5).
  */
 
 #include <stdint.h>
@@ -102,13 +102,12 @@ static inline void row_of(const void *rows, i64 row_bytes, i64 m, i64 p, i64 ia,
 /* One row: blocks of 4 window positions covering [lo, hi)                                    */
 /* ------------------------------------------------------------------------------------------ */
 
-
 /* Terms a spread adds: the monopole a ezm on [k0, k1), the dipole b ezd + c ezz on [d0, d1). */
 enum { TERMS_MONO = 1, TERMS_DIP = 2, TERMS_BOTH = 3 };
 
 /* col[t] += a ezm[t] (t in [k0,k1)) + b ezd[t] + c ezz[t] (t in [d0,d1)) for the 3 components
- * col, col + stride, col + 2 stride.  terms is a constant at every call, so each term set gets
- * its own loop; only the first and last blocks of a range need their lanes masked. */
+ * col, col + stride, col + 2 stride, with col = base + zoff.  terms is a constant at every call,
+ * so each term set gets its own loop. */
 static inline __attribute__((always_inline)) void spread_row(
     double *restrict base, i64 zoff, i64 stride, const double *ezm, const double *ezd, const double *ezz, i64 k0, i64 k1,
     i64 d0, i64 d1, const double *a, const double *b, const double *c, const int terms) {
@@ -255,6 +254,27 @@ static i64 in_tile(const Stencil *s, int ax, i64 p, i64 lo, i64 hi, i64 *out) {
     return k;
 }
 
+/* A particle's stencil as a tile sees it: its z profiles, per-axis factors and indices, the
+ * buffer offset of its window's first z position, and its window positions inside the tile. */
+typedef struct {
+    const double *ezm, *ezd, *ezz;       /* z profiles: monopole, dipole, dipole * (z - Y_z) */
+    const double *mx, *my, *qx, *qy;     /* x and y factors: monopole, dipole */
+    const double *sx, *sy;               /* x and y displacements */
+    const i64 *ix, *iy;                  /* wrapped grid indices along x and y */
+    i64 zoff, na, nb;                    /* buffer z of window position 0; in-tile x and y counts */
+} ParticleView;
+
+static inline ParticleView particle_view(const Stencil *s, i64 p, i64 x0, i64 x1, i64 y0, i64 y1, i64 *ia_list,
+                                         i64 *ib_list) {
+    ParticleView v = {
+        AT3(s->mono, s, 2, p), AT3(s->dip, s, 2, p), s->dipz + p * s->m,
+        AT3(s->mono, s, 0, p), AT3(s->mono, s, 1, p), AT3(s->dip, s, 0, p), AT3(s->dip, s, 1, p),
+        AT3(s->disp, s, 0, p), AT3(s->disp, s, 1, p),
+        AT3(s->index, s, 0, p), AT3(s->index, s, 1, p),
+        s->start[3 * p + 2] + s->m, in_tile(s, 0, p, x0, x1, ia_list), in_tile(s, 1, p, y0, y1, ib_list)};
+    return v;
+}
+
 static inline __attribute__((always_inline)) void spread_particles(
     const Stencil *s, i64 t, const double *force, const double *gs, double *restrict buf, i64 *ia_list,
     i64 *ib_list, i64 x0, i64 x1, i64 y0, i64 y1, i64 stride, const int terms) {
@@ -265,33 +285,28 @@ static inline __attribute__((always_inline)) void spread_particles(
     for (i64 q = s->tile_start[t]; q < s->tile_start[t + 1]; q++) {
         i64 p = s->tile_particles[q];
         double cm = use_f ? s->norm_m[p] : 0.0, cd = use_g ? s->norm_d[p] : 0.0;
-        const double *ezm = AT3(s->mono, s, 2, p), *ezd = AT3(s->dip, s, 2, p), *ezz = s->dipz + p * m;
-        const double *mx = AT3(s->mono, s, 0, p), *my = AT3(s->mono, s, 1, p);
-        const double *qx = AT3(s->dip, s, 0, p), *qy = AT3(s->dip, s, 1, p);
-        const double *sx = AT3(s->disp, s, 0, p), *sy = AT3(s->disp, s, 1, p);
-        const i64 *ix = AT3(s->index, s, 0, p), *iy = AT3(s->index, s, 1, p);
+        const ParticleView pv = particle_view(s, p, x0, x1, y0, y1, ia_list, ib_list);
         double F[3], G[9];
         for (int k = 0; k < 3; k++) F[k] = force[3 * p + k];
         for (int k = 0; k < 9; k++) G[k] = gs[9 * p + k];
-        i64 zoff = s->start[3 * p + 2] + m;
-        i64 na = in_tile(s, 0, p, x0, x1, ia_list), nb = in_tile(s, 1, p, y0, y1, ib_list);
-        for (i64 u = 0; u < na; u++) {
+        for (i64 u = 0; u < pv.na; u++) {
             i64 ia = ia_list[u];
-            double gmx = cm * mx[ia], gdx = cd * qx[ia], dx = sx[ia];
+            double gmx = cm * pv.mx[ia], gdx = cd * pv.qx[ia], dx = pv.sx[ia];
             double bx[3] = {G[0] * dx, G[3] * dx, G[6] * dx};
-            double *slab = buf + (ix[ia] - x0) * ty * nzb;
-            for (i64 v = 0; v < nb; v++) {
+            double *slab = buf + (pv.ix[ia] - x0) * ty * nzb;
+            for (i64 v = 0; v < pv.nb; v++) {
                 i64 ib = ib_list[v];
                 i64 k0, k1, d0, d1;
                 row_of(rows, row_bytes, m, p, ia, ib, &k0, &k1, &d0, &d1);
                 if (k1 <= k0 || (d1 <= d0 && !use_f)) continue;
-                double gm = gmx * my[ib], gd = gdx * qy[ib], dy = sy[ib];
+                double gm = gmx * pv.my[ib], gd = gdx * pv.qy[ib], dy = pv.sy[ib];
                 double a[3] = {F[0] * gm, F[1] * gm, F[2] * gm}, b[3], c[3];
                 for (int k = 0; k < 3; k++) {
                     b[k] = (bx[k] + G[3 * k + 1] * dy) * gd;
                     c[k] = G[3 * k + 2] * gd;
                 }
-                spread_row(slab + (iy[ib] - y0) * nzb, zoff, stride, ezm, ezd, ezz, k0, k1, d0, d1, a, b, c, terms);
+                spread_row(slab + (pv.iy[ib] - y0) * nzb, pv.zoff, stride, pv.ezm, pv.ezd, pv.ezz, k0, k1, d0, d1, a,
+                           b, c, terms);
             }
         }
     }
@@ -304,6 +319,7 @@ static i64 component_stride(const Stencil *s) {
     n = (n + 7) & ~(i64)7; /* whole 64-byte lines */
     return n + ((n * 8) % 4096 < 512 || (n * 8) % 4096 > 3584 ? 72 : 0);
 }
+
 static void spread_tile(const Stencil *s, i64 t, const double *force, const double *gs, int use_f, int use_g,
                         double *buf, i64 *ia_list, i64 *ib_list, double *f) {
     i64 x0, x1, y0, y1, m = s->m, nz = s->nz, nzb = column_length(s), ty = s->ty, stride = component_stride(s);
@@ -326,7 +342,7 @@ static void spread_tile(const Stencil *s, i64 t, const double *force, const doub
                 else /* windows wider than the grid along z: ghosts may lie more than nz away */
                     for (i64 z = 0; z < m; z++) {
                         col[m + ((z - m) % nz + nz) % nz] += col[z];
-                        col[m + (nz + z) % nz] += col[nz + m + z];
+                        col[m + z % nz] += col[nz + m + z];
                     }
                 memcpy(f + k * nxyz + (i * s->ny + j) * nz, col + m, sizeof(double) * nz);
             }
@@ -357,27 +373,21 @@ static void filter_tile(const Stencil *s, i64 t, const double *u, double weight,
     for (i64 q = s->tile_start[t]; q < s->tile_start[t + 1]; q++) {
         i64 p = s->tile_particles[q];
         double cm = weight * s->norm_m[p], cd = weight * s->norm_d[p];
-        const double *ezm = AT3(s->mono, s, 2, p), *ezd = AT3(s->dip, s, 2, p), *ezz = s->dipz + p * m;
-        const double *mx = AT3(s->mono, s, 0, p), *my = AT3(s->mono, s, 1, p);
-        const double *qx = AT3(s->dip, s, 0, p), *qy = AT3(s->dip, s, 1, p);
-        const double *sx = AT3(s->disp, s, 0, p), *sy = AT3(s->disp, s, 1, p);
-        const i64 *ix = AT3(s->index, s, 0, p), *iy = AT3(s->index, s, 1, p);
-        i64 zoff = s->start[3 * p + 2] + m;
-        i64 na = in_tile(s, 0, p, x0, x1, ia_list), nb = in_tile(s, 1, p, y0, y1, ib_list);
+        const ParticleView pv = particle_view(s, p, x0, x1, y0, y1, ia_list, ib_list);
         acc_t acc[12];
         memset(acc, 0, sizeof acc);
-        for (i64 a_ = 0; a_ < na; a_++) {
-            i64 ia = ia_list[a_];
-            double gmx = cm * mx[ia], gdx = cd * qx[ia], dx = sx[ia];
-            const double *slab = buf + (ix[ia] - x0) * ty * nzb;
-            for (i64 b_ = 0; b_ < nb; b_++) {
-                i64 ib = ib_list[b_];
+        for (i64 u = 0; u < pv.na; u++) {
+            i64 ia = ia_list[u];
+            double gmx = cm * pv.mx[ia], gdx = cd * pv.qx[ia], dx = pv.sx[ia];
+            const double *slab = buf + (pv.ix[ia] - x0) * ty * nzb;
+            for (i64 v = 0; v < pv.nb; v++) {
+                i64 ib = ib_list[v];
                 i64 k0, k1, d0, d1;
                 row_of(rows, row_bytes, m, p, ia, ib, &k0, &k1, &d0, &d1);
                 if (k1 <= k0) continue;
-                double gm = gmx * my[ib], gd = gdx * qy[ib];
-                filter_row(slab + (iy[ib] - y0) * nzb, zoff, stride, ezm, ezd, ezz, k0, k1, d0, d1, gm, gd * dx,
-                           gd * sy[ib], gd, acc);
+                double gm = gmx * pv.my[ib], gd = gdx * pv.qy[ib];
+                filter_row(slab + (pv.iy[ib] - y0) * nzb, pv.zoff, stride, pv.ezm, pv.ezd, pv.ezz, k0, k1, d0, d1, gm,
+                           gd * dx, gd * pv.sy[ib], gd, acc);
             }
         }
         filter_sums(acc, part + 12 * q);
