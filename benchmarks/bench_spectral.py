@@ -18,11 +18,15 @@ Tables:
   2b. the total error of the default and of cheaper truncations against converged FCM (a grid
      twice as fine, 8 sigma): the grid's own error is in it;
   4. a user's run: ``fcmfem run benchmarks/spectral_cost.toml`` (a sheared random suspension,
-     phi = 0.15, rigidity iteration) in a subprocess at NUMBA_NUM_THREADS = 1 and 2, three times
-     with the compiled kernels and once with FCMFEM_NATIVE=0, reading timing.solve_s /
-     solver.solves and the backend's phases and bare-FFT time from results.json;
+     phi = 0.15, rigidity iteration) in a subprocess at NUMBA_NUM_THREADS = 1 and 2, reading
+     timing.solve_s / solver.solves and the backend's phases and bare-FFT time from results.json.
+     Each worker count runs three times with the default rigidity products (adaptive: cut
+     envelopes and single-precision transforms where the iteration's inexact products allow,
+     ``spectral.SpectralBackend``) and three times with exact ones, alternating;
   5. the floor: the FMA instructions of spreading and filtering at this CPU's peak rate
-     (benchmarks/fma_rate.c) plus the measured FFTs and projection, against the bare FFTs.
+     (benchmarks/fma_rate.c) plus the measured FFTs and projection, against the bare FFTs;
+  6. the answers of the user's run with adaptive and with exact products against the same run
+     converged to a tolerance of 1e-10 with exact products.
 
 Every kernel time is the smallest of several repeats (the machine is shared; the minimum is the
 least disturbed); the user's run is one run, as a user would see it.  Writes
@@ -43,6 +47,7 @@ import shutil
 import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 import numba
@@ -159,42 +164,92 @@ def linearity_table(n_grid: int, counts: list[int], repeats: int) -> list[dict]:
     return rows
 
 
-#: User's runs per worker count with the compiled kernels (the VM's speed drifts by +-30% between
-#: runs, so one run is not a measurement); one more with the numba kernels beside them.
+#: User's runs per worker count and products setting with the compiled kernels (the VM's speed
+#: drifts by +-30% between runs, so one run is not a measurement); one more with the numba kernels.
 USER_RUNS = 3
+#: The rigidity products exact (every solve at the scene's truncation, in double precision).
+EXACT_PRODUCTS = ["--set", "solver.adaptive_truncation=false", "--set", "solver.adaptive_precision=false"]
+#: Table 6's reference: the same run converged far below its tolerance, with exact products.
+TIGHT_RTOL = 1e-10
+
+
+def run_scene(cmd_base: list[str], out: Path, workers: int, native: bool = True, extra: list[str] = ()) -> dict:
+    """One ``fcmfem run`` in a subprocess at NUMBA_NUM_THREADS = workers; its results.json."""
+    env = dict(os.environ, NUMBA_NUM_THREADS=str(workers), FCMFEM_NATIVE="1" if native else "0")
+    subprocess.run(cmd_base + list(extra) + ["--out", str(out)], check=True, env=env)
+    return json.loads((out / "results.json").read_text())
 
 
 def user_runs(n_grid: int, out_root: Path) -> list[dict]:
     """``fcmfem run`` of the sheared suspension at each worker count; the timings its results.json reports.
 
-    USER_RUNS runs with the default (compiled) kernels and one with FCMFEM_NATIVE=0 per worker
-    count; each ratio comes from its own run (its solves against its own bare-FFT timing)."""
-    exe = ROOT / ".venv" / "bin" / "fcmfem"
-    cmd_base = [str(exe) if exe.exists() else "fcmfem", "run", str(SCENE), "-q", "--overwrite"]
-    if n_grid != 128:
-        cmd_base += ["--set", f"domain.size=[{n_grid}.0,{n_grid}.0,{n_grid}.0]", "--set", f"solver.grid=[{n_grid},{n_grid},{n_grid}]"]
-    print(f"\n4. a user's run: {' '.join(cmd_base[1:])} --out {out_root}/w<workers>, NUMBA_NUM_THREADS = workers")
-    print(f"{'kernels':>7} {'workers':>7} {'N':>5} {'solves':>6} {'solve_s':>8} {'per_solve':>9} {'backend':>8} "
-          f"{'bare_fft':>8} {'user_ratio':>10} {'backend_ratio':>13} {'own_fft_ratio':>13}")
+    Per worker count, USER_RUNS runs with the default (adaptive) rigidity products and USER_RUNS
+    with exact ones, alternating, and one with FCMFEM_NATIVE=0; each ratio comes from its own
+    run (its solves against its own bare-FFT timing)."""
+    cmd_base = user_command(n_grid)
+    print(f"\n4. a user's run: {' '.join(cmd_base[1:])} --out {out_root}/w<workers>..., NUMBA_NUM_THREADS = workers")
+    print(f"{'kernels':>7} {'products':>8} {'workers':>7} {'N':>5} {'solves':>6} {'solve_s':>8} {'per_solve':>9} "
+          f"{'backend':>8} {'bare_fft':>8} {'user_ratio':>10} {'own_fft_ratio':>13}  truncations / precisions")
     rows = []
-    for workers, run in [(w, k) for w in WORKERS for k in range(USER_RUNS + 1)]:
-        native = run < USER_RUNS
-        out = out_root / f"w{workers}-{'native' if native else 'numba'}{run}"
-        env = dict(os.environ, NUMBA_NUM_THREADS=str(workers), FCMFEM_NATIVE="1" if native else "0")
-        subprocess.run(cmd_base + ["--out", str(out)], check=True, env=env)
-        res = json.loads((out / "results.json").read_text())
+    plan = [(w, "adaptive" if k % 2 == 0 else "exact", True, k) for w in WORKERS for k in range(2 * USER_RUNS)]
+    plan += [(w, "adaptive", False, 0) for w in WORKERS]
+    for workers, products, native, run in plan:
+        out = out_root / f"w{workers}-{'native' if native else 'numba'}-{products}{run}"
+        res = run_scene(cmd_base, out, workers, native, EXACT_PRODUCTS if products == "exact" else [])
         solver, timing = res["solver"], res["timing"]
         per_solve = timing["solve_s"] / solver["solves"]
-        row = {"kernels": solver["kernels"], "workers": workers, "particles": len(res["radii"]), "solves": solver["solves"],
-               "rigidity_iterations": solver["rigidity_iterations"], "solve_s": timing["solve_s"],
-               "per_solve_s": per_solve, "backend_mean_s": solver["mean_timings_s"]["total"],
-               "mean_timings_s": solver["mean_timings_s"], "bare_fft_s": solver["bare_fft_s"],
+        mean = solver["mean_timings_s"]
+        row = {"kernels": solver["kernels"], "products": products, "workers": workers, "particles": len(res["radii"]),
+               "solves": solver["solves"], "rigidity_iterations": solver["rigidity_iterations"],
+               "solve_s": timing["solve_s"], "per_solve_s": per_solve, "backend_mean_s": mean["total"],
+               "mean_timings_s": mean, "bare_fft_s": solver["bare_fft_s"],
                "user_ratio": per_solve / solver["bare_fft_s"], "backend_ratio": solver["solve_over_bare_fft"],
-               "own_fft_ratio": per_solve / (solver["mean_timings_s"]["forward_fft"]
-                                             + solver["mean_timings_s"]["inverse_fft"])}
-        print(f"{row['kernels']:>7} {workers:>7} {row['particles']:>5} {row['solves']:>6} {row['solve_s']:>8.3f} {per_solve:>9.4f} "
-              f"{row['backend_mean_s']:>8.4f} {row['bare_fft_s']:>8.4f} {row['user_ratio']:>10.2f} {row['backend_ratio']:>13.2f} {row['own_fft_ratio']:>13.2f}")
+               "own_fft_ratio": per_solve / (mean["forward_fft"] + mean["inverse_fft"]),
+               "truncation_solves": solver["truncation_solves"], "precision_solves": solver["precision_solves"],
+               "out": str(out)}
+        levels = " ".join(f"{k}:{v}" for k, v in row["truncation_solves"].items())
+        print(f"{row['kernels']:>7} {products:>8} {workers:>7} {row['particles']:>5} {row['solves']:>6} "
+              f"{row['solve_s']:>8.3f} {per_solve:>9.4f} {row['backend_mean_s']:>8.4f} {row['bare_fft_s']:>8.4f} "
+              f"{row['user_ratio']:>10.2f} {row['own_fft_ratio']:>13.2f}  {levels} / "
+              f"{row['precision_solves']['single']} single")
         rows.append(row)
+    return rows
+
+
+def user_command(n_grid: int) -> list[str]:
+    """The ``fcmfem run`` command of the user's scene (on an n_grid^3 grid of the same resolution)."""
+    exe = ROOT / ".venv" / "bin" / "fcmfem"
+    cmd = [str(exe) if exe.exists() else "fcmfem", "run", str(SCENE), "-q", "--overwrite"]
+    if n_grid != 128:
+        cmd += ["--set", f"domain.size=[{n_grid}.0,{n_grid}.0,{n_grid}.0]", "--set", f"solver.grid=[{n_grid},{n_grid},{n_grid}]"]
+    return cmd
+
+
+def products_accuracy(n_grid: int, runs: list[dict], out_root: Path) -> list[dict]:
+    """Table 6: the user's runs' answers against the same run converged to TIGHT_RTOL with exact products.
+
+    Errors: max over particles of |V - V_ref| over the RMS of the disturbance velocity, likewise
+    Omega and the stresslets; the first adaptive and the first exact run at 2 workers.
+    """
+    ref = run_scene(user_command(n_grid), out_root / "tight", 2, True,
+                    EXACT_PRODUCTS + ["--set", f"solver.rigidity_rtol={TIGHT_RTOL}"])
+    pos = np.array(ref["positions"])
+    v_ref, w_ref, s_ref = (np.array(ref[k]) for k in ("velocity", "angular_velocity", "stresslet"))
+    rate = tomllib.loads(SCENE.read_text())["domain"]["shear_rate"]
+    dist = v_ref.copy()  # the disturbance: less the imposed shear about the mid-plane (the box is n_grid dx)
+    dist[:, 0] -= rate * (pos[:, 1] - 0.5 * n_grid)
+    print(f"\n6. the user's answers against the run converged to rtol {TIGHT_RTOL} with exact products "
+          f"({ref['solver']['rigidity_iterations']} iterations): max error / RMS")
+    print(f"{'products':>8} {'iterations':>10} {'V':>9} {'Omega':>9} {'S':>9}")
+    rows = []
+    for products in ("adaptive", "exact"):
+        run = next(r for r in runs if r["workers"] == 2 and r["products"] == products and r["kernels"] == "native")
+        res = json.loads((Path(run["out"]) / "results.json").read_text())
+        err = {name: float(np.abs(np.array(res[key]) - ref_val).max() / np.sqrt(np.mean(scale**2)))
+               for name, key, ref_val, scale in (("V", "velocity", v_ref, dist), ("Omega", "angular_velocity", w_ref, w_ref),
+                                                 ("S", "stresslet", s_ref, s_ref))}
+        rows.append({"products": products, "iterations": res["solver"]["rigidity_iterations"], **err})
+        print(f"{products:>8} {rows[-1]['iterations']:>10} {err['V']:>9.2e} {err['Omega']:>9.2e} {err['S']:>9.2e}")
     return rows
 
 
@@ -264,10 +319,11 @@ def floor_table(phases: list[dict], points: float, out_dir: Path) -> dict | None
 
 
 def median_runs(runs: list[dict]) -> list[dict]:
-    """Per worker count, the compiled-kernel run of median user ratio."""
+    """Per worker count, the compiled-kernel run with the default (adaptive) products of median user ratio."""
     out = []
     for workers in WORKERS:
-        mine = sorted((r for r in runs if r["workers"] == workers and r["kernels"] == "native"),
+        mine = sorted((r for r in runs if r["workers"] == workers and r["kernels"] == "native"
+                       and r.get("products", "adaptive") == "adaptive"),
                       key=lambda r: r["user_ratio"])
         if mine:
             out.append(mine[len(mine) // 2])
@@ -329,6 +385,7 @@ def main() -> None:
         "linearity": linearity_table(n_grid, [count // 8, count // 4, count // 2, count], repeats),
         "user_runs": user_runs(n_grid, args.out),
     }
+    data["products_accuracy"] = products_accuracy(n_grid, data["user_runs"], args.out)
     default = next(r for r in data["accuracy"] if r["truncation"] == defaults.TRUNCATION and r["dipole_truncation"] is None)
     data["floor"] = floor_table(data["phases"], default["points_per_particle"] * count, args.out)
     print(f"\nbenchmark wall time {time.perf_counter() - t0:.0f} s")

@@ -88,7 +88,9 @@ def make_backend(scene: Scene):
     if sol["backend"] == "spectral":
         from .spectral import SpectralBackend
 
-        return SpectralBackend(scene.size, scene.viscosity, tuple(sol["grid"]), truncation=sol["truncation"])
+        return SpectralBackend(scene.size, scene.viscosity, tuple(sol["grid"]), truncation=sol["truncation"],
+                               adaptive_truncation=sol["adaptive_truncation"],
+                               adaptive_precision=sol["adaptive_precision"])
     from mpi4py import MPI
 
     from .fem import FEMBackend

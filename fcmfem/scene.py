@@ -101,6 +101,10 @@ SCHEMA: dict[str, dict[str, tuple[str, Any]]] = {
         "rtol": ("float+", defaults.FEM_RTOL),
         "grid": ("ivec3+", list(defaults.SPECTRAL_GRID)),
         "truncation": ("float+", defaults.TRUNCATION),
+        # spectral: inexact rigidity products cut their envelopes, and transform in single
+        # precision, as far as the accuracy they are asked for allows (spectral.SpectralBackend)
+        "adaptive_truncation": ("bool", True),
+        "adaptive_precision": ("bool", True),
         "petsc_options": ("table", None),
         "rigidity_rtol": ("float+", defaults.RIGIDITY_RTOL),
         "rigidity_maxiter": ("int+", defaults.RIGIDITY_MAXITER),

@@ -61,11 +61,16 @@ import numpy as np
 import scipy.fft
 from numpy.typing import ArrayLike
 
-from . import defaults, forcing, spectral_kernels, spectral_native
+from . import buffers, defaults, forcing, spectral_kernels, spectral_native
 from .forcing import Moments, velocity_gradient_moments_to
 from .spectral_stencils import Stencils, build_stencils
 
 log = logging.getLogger(__name__)
+
+try:  # scipy's own pocketfft binding, which writes into given arrays (scipy.fft allocates its results)
+    from scipy.fft._pocketfft import pypocketfft as _pocketfft
+except ImportError:  # pragma: no cover - a scipy without it: the public functions, and a copy
+    _pocketfft = None
 
 #: sigma/dx below which an envelope counts as under-resolved (the thesis used sigma = 1.5 dx).
 MIN_POINTS_PER_SIGMA = 1.0
@@ -73,6 +78,45 @@ MIN_POINTS_PER_SIGMA = 1.0
 THESIS_POINTS_PER_SIGMA = 1.5
 #: Repeats of the bare-FFT timing a backend takes at construction (the minimum is reported).
 BARE_FFT_REPEATS = 3
+#: Truncations (monopole sigmas) an inexact solve may cut its envelopes to, smallest first.
+TRUNCATION_LADDER = (4.0, 4.5, 5.0, 5.5)
+#: Measured prefactor of the truncation error bound (``truncation_error``).
+TRUNCATION_ERROR_SCALE = 5.0
+#: Bound on the relative error single-precision transforms add to V, Omega and E (measured 3e-7 to
+#: 8e-7, max over particles relative to the RMS, on 32^3 and 64^3: tests/test_spectral_levels.py).
+SINGLE_PRECISION_ERROR = 1e-6
+#: Accuracy from which an inexact solve transforms in single precision (10x its round-off).
+SINGLE_PRECISION_RTOL = 10.0 * SINGLE_PRECISION_ERROR
+
+
+# ----------------------------------------------------------------------------------------------
+# Truncation of inexact solves
+# ----------------------------------------------------------------------------------------------
+
+
+def truncation_error(n: float) -> float:
+    """Bound on the relative error of V, Omega and E from envelopes cut at n sigma: 5 n exp(-n^2/2).
+
+    n exp(-n^2/2) is how the mass of a 3D Gaussian beyond n sigma falls for large n
+    (sqrt(2/pi) n exp(-n^2/2) + erfc(n/sqrt(2))); the factor is measured.  Against 9 sigma, the
+    largest error of the three moments (max over particles relative to their RMS) was 6.4e-3,
+    8.1e-5 and 3.7e-7 at 4, 5 and 6 sigma (benchmarks/bench_spectral.py table 2, 4000 spheres,
+    sigma = 1.5 dx), under the bound's 6.7e-3, 9.3e-5 and 4.6e-7;
+    tests/test_spectral_levels.py measures the errors again on its own scene, below the bound
+    and above a tenth of it.
+    """
+    return TRUNCATION_ERROR_SCALE * n * float(np.exp(-0.5 * n * n))
+
+
+def truncation_for(rtol: float | None, base: float) -> float:
+    """The smallest truncation of ``TRUNCATION_LADDER`` below ``base`` whose error bound is within
+    rtol, else ``base`` (rtol None: an exact solve is asked for)."""
+    if rtol is None:
+        return base
+    for n in TRUNCATION_LADDER:
+        if n < base and truncation_error(n) <= rtol:
+            return n
+    return base
 
 
 # ----------------------------------------------------------------------------------------------
@@ -106,23 +150,50 @@ class SolveTimings:
         return out
 
 
+def rfftn_into(x: np.ndarray, out: np.ndarray, workers: int) -> np.ndarray:
+    """out (3,nx,ny,nz//2+1) = scipy.fft.rfftn(x, axes=(1, 2, 3)) of x (3,nx,ny,nz), no allocation."""
+    if _pocketfft is None:  # pragma: no cover
+        out[...] = scipy.fft.rfftn(x, axes=(1, 2, 3), workers=workers)
+        return out
+    return _pocketfft.r2c(x, (1, 2, 3), True, 0, out, workers)
+
+
+def irfftn_into(xh: np.ndarray, out: np.ndarray, workers: int) -> np.ndarray:
+    """out (3,nx,ny,nz) = scipy.fft.irfftn(xh, s=out.shape[1:], axes=(1, 2, 3)); xh is left as it was."""
+    if _pocketfft is None:  # pragma: no cover
+        out[...] = scipy.fft.irfftn(xh, s=out.shape[1:], axes=(1, 2, 3), workers=workers)
+        return out
+    return _pocketfft.c2r(xh, (1, 2, 3), out.shape[3], False, 2, out, workers)
+
+
+def transform_buffers(grid: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The force grid (3,nx,ny,nz), its transform (3,nx,ny,nz//2+1) and the velocity grid (3,nx,ny,nz),
+    zeroed, on huge pages (``buffers``)."""
+    nx, ny, nz = grid
+    return (buffers.zeros((3, nx, ny, nz)), buffers.zeros((3, nx, ny, nz // 2 + 1), np.complex128),
+            buffers.zeros((3, nx, ny, nz)))
+
+
 _BARE_FFT_SECONDS: dict[tuple[tuple[int, int, int], int], float] = {}
 
 
-def bare_fft_seconds(grid: tuple[int, int, int], workers: int, repeats: int = BARE_FFT_REPEATS) -> float:
+def bare_fft_seconds(grid: tuple[int, int, int], workers: int, repeats: int = BARE_FFT_REPEATS,
+                     work: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> float:
     """Smallest wall time of ``repeats`` pairs (3 rfftn + 3 irfftn of a (3, *grid) array) with these workers.
 
-    The FFTs a solve cannot avoid, timed the way the solve calls them; measured once per grid and
-    worker count in a process.
+    The FFTs a solve cannot avoid, timed the way the solve calls them (``rfftn_into``,
+    ``irfftn_into``), on ``work`` (``transform_buffers``; new ones if None); measured once per grid
+    and worker count in a process.
     """
     key = (tuple(grid), int(workers))
     if key not in _BARE_FFT_SECONDS:
-        x = np.zeros((3,) + key[0])
+        x, xh, u = work if work is not None else transform_buffers(key[0])
+        x[...] = 1.0  # written, as a spread writes it (an untouched mapping reads as one zero page)
         best = np.inf
         for _ in range(repeats):
             t0 = time.perf_counter()
-            xh = scipy.fft.rfftn(x, axes=(1, 2, 3), workers=workers)
-            scipy.fft.irfftn(xh, s=key[0], axes=(1, 2, 3), workers=workers)
+            rfftn_into(x, xh, workers)
+            irfftn_into(xh, u, workers)
             best = min(best, time.perf_counter() - t0)
         _BARE_FFT_SECONDS[key] = best
     return _BARE_FFT_SECONDS[key]
@@ -164,8 +235,9 @@ def warm_kernels() -> None:
     global _WARM
     if not _WARM:
         _WARM = True
-        SpectralBackend([4.0] * 3, 1.0, (8, 8, 8), time_fft=False).solve(
-            np.full((1, 3), 2.0), [0.5], np.ones((1, 3)), np.ones((1, 3, 3)))
+        be = SpectralBackend([4.0] * 3, 1.0, (8, 8, 8), time_fft=False)
+        for rtol in (None, 1.0):  # the exact solve, and a cut one (``Stencils.at``)
+            be.solve(np.full((1, 3), 2.0), [0.5], np.ones((1, 3)), np.ones((1, 3, 3)), rtol=rtol)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -188,6 +260,12 @@ class SpectralBackend:
             numba kernels then, not in the first solve).
         native: spread and filter with the compiled kernels (``spectral_native``); None: where
             they can be built, else the numba kernels.
+        adaptive_truncation: a solve asked for a relative accuracy ``rtol`` (the rigidity
+            iteration's inexact products) cuts the envelopes at the smallest truncation that
+            meets it (``truncation_for``); False: every solve at ``truncation``.
+        adaptive_precision: such a solve transforms in single precision from
+            ``SINGLE_PRECISION_RTOL`` (spreading and filtering still sum in double); False:
+            every solve in double.
 
     The grid, wavenumbers and buffers are built once, the stencils once per configuration;
     each :meth:`solve` spreads, transforms, projects, transforms back and filters.
@@ -203,6 +281,8 @@ class SpectralBackend:
         workers: int | None = None,
         time_fft: bool = True,
         native: bool | None = None,
+        adaptive_truncation: bool = True,
+        adaptive_precision: bool = True,
     ) -> None:
         self.size = np.asarray(size, dtype=float).reshape(3)
         self.viscosity = float(viscosity)
@@ -219,6 +299,9 @@ class SpectralBackend:
         if self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers!r}")
         self.threads = min(self.workers, numba.config.NUMBA_NUM_THREADS)
+        self.adaptive_truncation = bool(adaptive_truncation)
+        self.adaptive_precision = bool(adaptive_precision)
+        self.truncation_solves: dict[str, int] = {}
         if native and not spectral_native.available():
             raise RuntimeError("the compiled spectral kernels were asked for but cannot be built (see the log)")
         self.native = spectral_native.available() if native is None else bool(native)
@@ -230,9 +313,11 @@ class SpectralBackend:
         self._kz = 2.0 * np.pi * np.fft.rfftfreq(nz, d=self.spacing[2])
         keep = tuple(_non_nyquist(n, full) for n, full in zip(self.grid, (True, True, False)))
         self._inv_k2 = spectral_kernels.inverse_k2(self._kx, self._ky, self._kz, *keep)
-        self._force_grid = np.zeros((3, nx, ny, nz))
-        self._u_hat: np.ndarray | None = None
-        self._u: np.ndarray | None = None
+        # the three large arrays of a solve, reused by every solve (no allocation, no page faults)
+        self._force_grid, self._u_hat, self._u = transform_buffers(self.grid)
+        self._single: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # allocated when first used
+        self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # the last solve's three arrays
+        self.precision_solves = {"double": 0, "single": 0}
         self._stencils: Stencils | None = None
         self.solves = 0
         self.stencil_builds = 0
@@ -242,7 +327,8 @@ class SpectralBackend:
         keep_large_arrays_on_the_heap()
         if time_fft:
             warm_kernels()
-            self.bare_fft_s = bare_fft_seconds(self.grid, self.workers)
+            # on this backend's own buffers, which the timing touches first (set-up, not the solves)
+            self.bare_fft_s = bare_fft_seconds(self.grid, self.workers, work=(self._force_grid, self._u_hat, self._u))
 
     # -- protocol ----------------------------------------------------------------------------
 
@@ -257,13 +343,25 @@ class SpectralBackend:
     ) -> Moments:
         """Disturbance moments V (N,3), Omega (N,3), E (N,3,3) of the flow forced by F (N,3), G (N,3,3).
 
-        The FFT solve is exact to round-off, so an accuracy ``rtol`` the caller would accept is
-        not needed here.
+        The FFT solve is exact to round-off; what an accuracy ``rtol`` (relative, of the moments)
+        buys is a smaller truncation of the envelopes (``truncation_for``) and single-precision
+        transforms (``SINGLE_PRECISION_RTOL``), each where this backend is adaptive in it.
         """
         t0 = time.perf_counter()
         numba.set_num_threads(self.threads)
         built = self._stencils
         st = self.stencils_for(positions, radii)
+        rebuilt = st is not built
+        single = self.adaptive_precision and rtol is not None and rtol >= SINGLE_PRECISION_RTOL
+        # the truncation gets what the single precision leaves of the accuracy asked
+        budget = None if rtol is None else rtol - (SINGLE_PRECISION_ERROR if single else 0.0)
+        level = truncation_for(budget, self.truncation) if self.adaptive_truncation else self.truncation
+        if level < self.truncation:
+            rebuilt = rebuilt or level not in st.levels
+            st = st.at(level)
+        self.truncation_solves[f"{level:g}"] = self.truncation_solves.get(f"{level:g}", 0) + 1
+        grid, fh, u = self._work_arrays(single)
+        self.precision_solves["single" if single else "double"] += 1
         t1 = time.perf_counter()
         n = st.n
         use_f, use_g = force is not None, dipole is not None
@@ -273,23 +371,23 @@ class SpectralBackend:
             g = np.asarray(dipole, dtype=float).reshape(n, 3, 3)[st.order]
             gs = np.ascontiguousarray(-g / st.env.sigma_dipole[:, None, None] ** 2)
         t2 = time.perf_counter()
-        self.spread_to_grid(st, f_arr, gs, use_f, use_g)
+        self.spread_to_grid(st, f_arr, gs, use_f, use_g, out=grid)
         t3 = time.perf_counter()
-        fh = scipy.fft.rfftn(self._force_grid, axes=(1, 2, 3), workers=self.workers)
+        rfftn_into(grid, fh, self.workers)
         t4 = time.perf_counter()
         spectral_kernels.project(fh, self._kx, self._ky, self._kz, self._inv_k2, 1.0 / self.viscosity)
         t5 = time.perf_counter()
-        self._u_hat = fh
-        self._u = scipy.fft.irfftn(fh, s=self.grid, axes=(1, 2, 3), workers=self.workers)
+        irfftn_into(fh, u, self.workers)
+        self._last = (grid, fh, u)
         t6 = time.perf_counter()
-        moments = self.filter_grid(self._u, st, want_strain)
+        moments = self.filter_grid(u, st, want_strain)
         t7 = time.perf_counter()
         moments = _unpermute(moments, st.inverse)
         t8 = time.perf_counter()
 
-        self.timings = SolveTimings(stencils=(t1 - t0) if st is not built else 0.0, spread=t3 - t2, forward_fft=t4 - t3,
+        self.timings = SolveTimings(stencils=(t1 - t0) if rebuilt else 0.0, spread=t3 - t2, forward_fft=t4 - t3,
                                     project=t5 - t4, inverse_fft=t6 - t5, filter=t7 - t6,
-                                    other=(t2 - t1) + (t8 - t7) + ((t1 - t0) if st is built else 0.0))
+                                    other=(t2 - t1) + (t8 - t7) + (0.0 if rebuilt else t1 - t0))
         self.timings_sum.add(self.timings)
         self.solves += 1
         log.debug("spectral solve %d: %d particles, %s", self.solves, n, self.timings)
@@ -316,6 +414,10 @@ class SpectralBackend:
             "size": self.size.tolist(),
             "truncation_sigmas": self.truncation,
             "dipole_truncation_sigmas": self.dipole_truncation,
+            "adaptive_truncation": self.adaptive_truncation,
+            "adaptive_precision": self.adaptive_precision,
+            "truncation_solves": dict(self.truncation_solves),
+            "precision_solves": dict(self.precision_solves),
             "workers": self.workers,
             "kernels": "native" if self.native else "numba",
             "solves": self.solves,
@@ -358,14 +460,27 @@ class SpectralBackend:
 
     @property
     def force_density(self) -> np.ndarray:
-        """(3, nx, ny, nz) force density of the last spreading (eq 2-9), a view of the work grid."""
-        return self._force_grid
+        """(3, nx, ny, nz) force density of the last spreading (eq 2-9), a view of the work grid
+        (float32 after a single-precision solve)."""
+        return self._force_grid if self._last is None else self._last[0]
 
     def velocity_field(self) -> np.ndarray:
-        """Disturbance velocity of the last solve on the grid, shape (3, nx, ny, nz)."""
-        if self._u is None:
+        """Disturbance velocity of the last solve on the grid, shape (3, nx, ny, nz), float64: the work
+        array, overwritten by the next solve (copy it to keep it)."""
+        if self._last is None:
             raise RuntimeError("no solve yet")
-        return self._u
+        return np.asarray(self._last[2], dtype=np.float64)
+
+    def _work_arrays(self, single: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The force grid, its transform and the velocity grid of a solve in double or single precision."""
+        if not single:
+            return self._force_grid, self._u_hat, self._u
+        if self._single is None:
+            nx, ny, nz = self.grid
+            self._single = (buffers.zeros((3, nx, ny, nz), np.float32),
+                            buffers.zeros((3, nx, ny, nz // 2 + 1), np.complex64),
+                            buffers.zeros((3, nx, ny, nz), np.float32))
+        return self._single
 
     def grid_points(self) -> np.ndarray:
         """Coordinates of the grid points, shape (nx, ny, nz, 3): x_q = (i dx, j dy, k dz)."""
@@ -379,7 +494,7 @@ class SpectralBackend:
         whose error is that of the solve itself (spectrally small when sigma is resolved).
         Cost O(M nx ny nz / 2).
         """
-        if self._u_hat is None:
+        if self._last is None:
             raise RuntimeError("no solve yet")
         pts = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 3))
         nz = self.grid[2]
@@ -388,7 +503,7 @@ class SpectralBackend:
         if nz % 2 == 0:
             weight_z[-1] = 1.0
         out = np.empty_like(pts)
-        spectral_kernels.trig_interpolate(self._u_hat, self._kx, self._ky, self._kz, weight_z.astype(complex), pts,
+        spectral_kernels.trig_interpolate(np.asarray(self._last[1], dtype=np.complex128), self._kx, self._ky, self._kz, weight_z.astype(complex), pts,
                                           1.0 / np.prod(self.grid), out)
         return out
 
@@ -405,22 +520,26 @@ class SpectralBackend:
         return self._stencils
 
     def spread_to_grid(self, st: Stencils, force: np.ndarray, gs: np.ndarray, use_f: bool = True,
-                       use_g: bool = True) -> np.ndarray:
-        """Force density of eq 2-9 on the grid, (3,nx,ny,nz), in the reused buffer.
+                       use_g: bool = True, out: np.ndarray | None = None) -> np.ndarray:
+        """Force density of eq 2-9 on the grid, (3,nx,ny,nz), in out (float64 or float32; None: the
+        reused double buffer).
 
         force (N,3) and gs (N,3,3) = -G / sigma'^2 in the stencils' order.  The grid's tiles
         run in parallel on this backend's threads; the result does not depend on their number.
+        The sums are double either way; a float32 grid receives them rounded.
         """
+        out = self._force_grid if out is None else out
         if st.n == 0 or not (use_f or use_g):
-            self._force_grid.fill(0.0)
-            return self._force_grid
-        if self.native:
-            spectral_native.spread(st, force, gs, use_f, use_g, self._force_grid, self.threads, self._scratch)
+            out.fill(0.0)
+        elif self.native:
+            spectral_native.spread(st, force, gs, use_f, use_g, out, self.threads, self._scratch)
         else:
-            spectral_kernels.spread(st.tile_start, st.tile_particles, st.tile_shape, st.count, st.disp, st.mono,
+            spectral_kernels.spread(st.tile_start, st.tile_particles, st.tile_shape, st.span, st.disp, st.mono,
                                     st.dip, st.dipz, st.index, st.rows, st.norm_m, st.norm_d, force, gs, use_f,
                                     use_g, self._force_grid)
-        return self._force_grid
+            if out is not self._force_grid:
+                np.copyto(out, self._force_grid, casting="same_kind")
+        return out
 
     def filter_grid(self, u: np.ndarray, st: Stencils, want_strain: bool = True) -> Moments:
         """Moments V, Omega, E of a grid velocity u (3,nx,ny,nz) at the stencils' particles (their order)."""
@@ -430,8 +549,9 @@ class SpectralBackend:
         if st.n and self.native:
             spectral_native.filter(st, u, weight, vel, amom, self.threads, self._scratch)
         elif st.n:
+            u = u if u.dtype == np.float64 else u.astype(np.float64)
             spectral_kernels.filter(st.tile_start, st.tile_particles, st.tile_shape, st.particle_start,
-                                    st.particle_entries, st.count, st.disp, st.mono, st.dip, st.dipz, st.index,
+                                    st.particle_entries, st.span, st.disp, st.mono, st.dip, st.dipz, st.index,
                                     st.rows, st.norm_m, st.norm_d, weight, u, vel, amom)
         omega, strain = velocity_gradient_moments_to(amom / st.env.sigma_dipole[:, None, None] ** 2)
         return Moments(vel, omega, strain if want_strain else None)

@@ -86,18 +86,54 @@ def build_stencils(pos, sig_m, sig_d, cut, cut_d, h, shape, start, count, disp, 
                 index[ax, p, i] = (lo + i) % n
         for i in range(count[p, 2]):
             dipz[p, i] = dip[2, p, i] * disp[2, p, i]
-        rc2, rd2 = cut[p] * cut[p], cut_d[p] * cut_d[p]
-        for a in range(count[p, 0]):
-            for b in range(count[p, 1]):
-                r2 = disp[0, p, a] ** 2 + disp[1, p, b] ** 2
-                k0, k1 = z_range(pos[p, 2], r2, rc2, h[2], start[p, 2], count[p, 2])
-                d0, d1 = z_range(pos[p, 2], r2, rd2, h[2], start[p, 2], count[p, 2])
-                if d1 <= d0:
-                    d0 = d1 = k0
-                rows[p, a, b, ROW_K0] = k0
-                rows[p, a, b, ROW_K1] = k1
-                rows[p, a, b, ROW_D0] = max(d0, k0)
-                rows[p, a, b, ROW_D1] = max(min(d1, k1), max(d0, k0))
+        fill_rows(pos, disp, start, count, cut[p], cut_d[p], h[2], p, rows)
+
+
+@numba.njit(cache=True)
+def fill_rows(pos, disp, start, count, cut, cut_d, hz, p, rows, a0=0, a1=-1, b0=0, b1=-1):
+    """rows[p] (M,M,4): the z ranges of the rows [a0, a1) x [b0, b1) (default: the whole window) of
+    particle p inside the ball of radius cut and inside the ball of radius cut_d (clipped to the
+    first), ``ROW_*`` columns."""
+    rc2, rd2 = cut * cut, cut_d * cut_d
+    a1 = count[p, 0] if a1 < 0 else a1
+    b1 = count[p, 1] if b1 < 0 else b1
+    for a in range(a0, a1):
+        for b in range(b0, b1):
+            r2 = disp[0, p, a] ** 2 + disp[1, p, b] ** 2
+            k0, k1 = z_range(pos[p, 2], r2, rc2, hz, start[p, 2], count[p, 2])
+            if rd2 == rc2:  # the default: one ball (half the square roots)
+                d0, d1 = k0, k1
+            else:
+                d0, d1 = z_range(pos[p, 2], r2, rd2, hz, start[p, 2], count[p, 2])
+            if d1 <= d0:
+                d0 = d1 = k0
+            rows[p, a, b, ROW_K0] = k0
+            rows[p, a, b, ROW_K1] = k1
+            rows[p, a, b, ROW_D0] = max(d0, k0)
+            rows[p, a, b, ROW_D1] = max(min(d1, k1), max(d0, k0))
+
+
+@numba.njit(cache=True)
+def _inside(d, m, cut):
+    """The window positions [lo, hi) of the first m displacements d with |d| <= cut (empty: lo = hi)."""
+    lo, hi = m, 0
+    for a in range(m):
+        if d[a] * d[a] <= cut * cut:
+            lo, hi = min(lo, a), a + 1
+    return lo, max(lo, hi)
+
+
+@numba.njit(cache=True, parallel=True)
+def level_rows(pos, disp, start, count, cut, cut_d, hz, rows, span):
+    """The row table rows (N,M,M,4), zeroed, of smaller balls cut (N,), cut_d (N,) <= cut in the same
+    windows, and span (N,2,2): for x (0) and y (1) the window positions [lo, hi) within the ball,
+    which the kernels visit instead of the whole window (``spectral_stencils.Stencils.at``)."""
+    for p in numba.prange(pos.shape[0]):
+        a0, a1 = _inside(disp[0, p], count[p, 0], cut[p])
+        b0, b1 = _inside(disp[1, p], count[p, 1], cut[p])
+        fill_rows(pos, disp, start, count, cut[p], cut_d[p], hz, p, rows, a0, a1, b0, b1)
+        span[p, 0, 0], span[p, 0, 1] = a0, a1
+        span[p, 1, 0], span[p, 1, 1] = b0, b1
 
 
 @numba.njit(cache=True)
@@ -291,7 +327,7 @@ def _spread_run(f, i, j, iz0, lo, hi, ezm, ezd, ezz, a0, a1, a2, b0, b1, b2, c0,
 
 
 @numba.njit(cache=True, parallel=True)
-def spread(tile_start, tile_particles, tile_shape, count, disp, mono, dip, dipz, index, rows, norm_m, norm_d,
+def spread(tile_start, tile_particles, tile_shape, span, disp, mono, dip, dipz, index, rows, norm_m, norm_d,
            force, gs, use_f, use_g, f):
     """f (3,nx,ny,nz) = sum_p F_p Delta_p + G_p . grad Delta'_p (eq 2-9), zeroed first.
 
@@ -317,12 +353,12 @@ def spread(tile_start, tile_particles, tile_shape, count, disp, mono, dip, dipz,
             cd = norm_d[p] if use_g else 0.0
             ezm, ezd, ezz = mono[2, p], dip[2, p], dipz[p]
             iz0 = index[2, p, 0]
-            for ia in range(count[p, 0]):
+            for ia in range(span[p, 0, 0], span[p, 0, 1]):
                 i = index[0, p, ia]
                 if i < x0 or i >= x1:
                     continue
                 dx = disp[0, p, ia]
-                for ib in range(count[p, 1]):
+                for ib in range(span[p, 1, 0], span[p, 1, 1]):
                     j = index[1, p, ib]
                     if j < y0 or j >= y1:
                         continue
@@ -355,7 +391,7 @@ FILTER_SUMS = 12
 
 
 @numba.njit(cache=True, parallel=True)
-def filter(tile_start, tile_particles, tile_shape, particle_start, particle_entries, count, disp, mono, dip,
+def filter(tile_start, tile_particles, tile_shape, particle_start, particle_entries, span, disp, mono, dip,
            dipz, index, rows, norm_m, norm_d, weight, u, vel, amom):
     """Filtered moments of the grid velocity u (3,nx,ny,nz), the adjoint of ``spread``.
 
@@ -384,11 +420,11 @@ def filter(tile_start, tile_particles, tile_shape, particle_start, particle_entr
             iz0 = index[2, p, 0]
             v0 = v1 = v2 = 0.0
             a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
-            for ia in range(count[p, 0]):
+            for ia in range(span[p, 0, 0], span[p, 0, 1]):
                 i = index[0, p, ia]
                 if i < x0 or i >= x1:
                     continue
-                for ib in range(count[p, 1]):
+                for ib in range(span[p, 1, 0], span[p, 1, 1]):
                     j = index[1, p, ib]
                     if j < y0 or j >= y1:
                         continue
@@ -420,7 +456,7 @@ def filter(tile_start, tile_particles, tile_shape, particle_start, particle_entr
             e = part[q]
             e[0], e[1], e[2] = v0, v1, v2
             e[3], e[4], e[5], e[6], e[7], e[8], e[9], e[10], e[11] = a00, a01, a02, a10, a11, a12, a20, a21, a22
-    for p in numba.prange(count.shape[0]):
+    for p in numba.prange(span.shape[0]):
         acc = np.zeros(FILTER_SUMS)
         for r in range(particle_start[p], particle_start[p + 1]):
             acc += part[particle_entries[r]]

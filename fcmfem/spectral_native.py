@@ -34,7 +34,7 @@ log = logging.getLogger(__name__)
 SOURCE = Path(__file__).resolve().parent / "native" / "spectral_simd.c"
 FLAGS = ("-O3", "-march=native", "-fopenmp", "-shared", "-fPIC", "-std=c11")
 #: The interface version the source declares (``fcm_native_version``).
-VERSION = 6
+VERSION = 8
 
 _P = ctypes.c_void_p
 _I = ctypes.c_int64
@@ -43,7 +43,8 @@ _I = ctypes.c_int64
 #: Stencils arrays the C struct points into, in its field order, with the element types it reads.
 _ARRAYS = {"tile_start": (np.int64,), "tile_particles": (np.int64,), "start": (np.int64,), "count": (np.int64,),
            "index": (np.int64,), "disp": (np.float64,), "mono": (np.float64,), "dip": (np.float64,),
-           "dipz": (np.float64,), "norm_m": (np.float64,), "norm_d": (np.float64,), "rows": (np.uint8, np.int16)}
+           "dipz": (np.float64,), "norm_m": (np.float64,), "norm_d": (np.float64,), "rows": (np.uint8, np.int16),
+           "span": (np.int64,)}
 
 
 class _Stencil(ctypes.Structure):
@@ -114,9 +115,9 @@ def _load() -> ctypes.CDLL:
     sp = ctypes.POINTER(_Stencil)
     lib.fcm_scratch_doubles.argtypes = [sp]
     lib.fcm_scratch_doubles.restype = _I
-    lib.fcm_spread.argtypes = [sp, _P, _P, ctypes.c_int, ctypes.c_int, _P, _P, _P, ctypes.c_int]
+    lib.fcm_spread.argtypes = [sp, _P, _P, ctypes.c_int, ctypes.c_int, _P, ctypes.c_int, _P, _P, ctypes.c_int]
     lib.fcm_spread.restype = None
-    lib.fcm_filter.argtypes = [sp, _P, _P, ctypes.c_double, _P, _P, _P, _P, _P, _P, ctypes.c_int]
+    lib.fcm_filter.argtypes = [sp, _P, _P, ctypes.c_double, _P, ctypes.c_int, _P, _P, _P, _P, _P, ctypes.c_int]
     lib.fcm_filter.restype = None
     return lib
 
@@ -180,25 +181,33 @@ class Scratch:
 
 def spread(st: Stencils, force: np.ndarray, gs: np.ndarray, use_f: bool, use_g: bool, f: np.ndarray,
            threads: int, scratch: Scratch) -> None:
-    """f (3,nx,ny,nz) = eq 2-9 from force (N,3) and gs (N,3,3) = -G/sigma'^2 in kernel order."""
+    """f (3,nx,ny,nz), float64 or float32 = eq 2-9 from force (N,3) and gs (N,3,3) = -G/sigma'^2 in kernel order."""
     force, gs = np.ascontiguousarray(force, dtype=float), np.ascontiguousarray(gs, dtype=float)
-    if not f.flags.c_contiguous:
-        raise ValueError("the force grid must be C-contiguous")
     s = stencil_struct(st, f.shape[1:])
     buf, lists = scratch.get(s, threads)
-    library().fcm_spread(ctypes.byref(s), _ptr(force), _ptr(gs), int(use_f), int(use_g), _ptr(f), _ptr(buf),
-                         _ptr(lists), int(threads))
+    library().fcm_spread(ctypes.byref(s), _ptr(force), _ptr(gs), int(use_f), int(use_g), _ptr(f), _grid_is_f32(f),
+                         _ptr(buf), _ptr(lists), int(threads))
+
+
+def _grid_is_f32(a: np.ndarray) -> int:
+    """1 for a float32 grid, 0 for float64; raises for anything the kernels cannot read or write."""
+    if not a.flags.c_contiguous or a.dtype not in (np.float64, np.float32):
+        raise ValueError("grids must be C-contiguous float64 or float32")
+    return int(a.dtype == np.float32)
 
 
 def filter(st: Stencils, u: np.ndarray, weight: float, vel: np.ndarray, amom: np.ndarray, threads: int,
            scratch: Scratch) -> None:
-    """vel (N,3) = V, amom (N,3,3) = A of ``spectral_kernels.filter`` for the grid velocity u (3,nx,ny,nz)."""
-    u = np.ascontiguousarray(u, dtype=float)
+    """vel (N,3) = V, amom (N,3,3) = A of ``spectral_kernels.filter`` for the grid velocity u (3,nx,ny,nz),
+    float64 or float32 (summed in double either way)."""
+    if u.dtype not in (np.float64, np.float32):
+        u = u.astype(float)
+    u = np.ascontiguousarray(u)
     s = stencil_struct(st, u.shape[1:])
     buf, lists = scratch.get(s, threads)
     part = np.empty((st.tile_particles.size, 12))
     library().fcm_filter(ctypes.byref(s), _ptr(st.particle_start), _ptr(st.particle_entries), float(weight), _ptr(u),
-                         _ptr(part), _ptr(vel), _ptr(amom), _ptr(buf), _ptr(lists), int(threads))
+                         _grid_is_f32(u), _ptr(part), _ptr(vel), _ptr(amom), _ptr(buf), _ptr(lists), int(threads))
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ it); the dipole terms may be cut on their own, smaller ball ``dipole_truncation 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -60,6 +60,9 @@ class Stencils:
         disp, mono, dip: (3,N,M) displacements and 1D factors of widths sigma and sigma'.
         dipz: (N,M) dip * disp along z; index: (3,N,M) wrapped grid indices.
         rows: (N,M,M,4) z ranges of each row in the cutoff and the dipole ball (``ROW_*``).
+        span: (N,2,2) window positions [lo, hi) along x (0) and y (1) that the kernels visit:
+            the whole window here, the rows of a smaller ball in :meth:`at`'s stencils.
+        truncation: the cutoff in monopole sigmas these rows cut at; hz the grid spacing in z.
         norm_m, norm_d: (N,) (2 pi sigma^2)^-3/2 and (2 pi sigma'^2)^-3/2.
         tile_shape: (tx, ty) grid columns per tile; tile_start, tile_particles: CSR lists of the
             particles reaching each tile; particle_start, particle_entries: each particle's
@@ -88,6 +91,10 @@ class Stencils:
     tile_particles: np.ndarray
     particle_start: np.ndarray
     particle_entries: np.ndarray
+    span: np.ndarray
+    truncation: float
+    hz: float
+    levels: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def n(self) -> int:
@@ -97,6 +104,28 @@ class Stencils:
         """True when positions (N,3) and radii (N,) are exactly those the stencils were built for."""
         return (positions.shape == self.positions.shape and np.array_equal(positions, self.positions)
                 and np.array_equal(radii, self.radii))
+
+    def at(self, truncation: float) -> "Stencils":
+        """These stencils cut at a smaller ball, ``truncation`` monopole sigmas (itself if not smaller).
+
+        The windows, factors and tile lists are shared; only the row table and the visited
+        spans are new, built once per truncation and configuration (a few ms at 4000 spheres).
+        The dipole ball is the smaller of the new ball and this one's.  Solving with them is
+        the same as solving with stencils built at that truncation (tests/test_spectral_levels.py).
+        """
+        if truncation >= self.truncation:
+            return self
+        key = float(truncation)
+        if key not in self.levels:
+            cut = key * self.env.sigma
+            cut_d = np.minimum(cut, self.dipole_cutoff)
+            rows = np.zeros_like(self.rows)
+            span = np.zeros_like(self.span)
+            if self.n:
+                spectral_kernels.level_rows(self.pos, self.disp, self.start, self.count, cut, cut_d, self.hz, rows,
+                                            span)
+            self.levels[key] = replace(self, rows=rows, span=span, truncation=key, dipole_cutoff=cut_d, levels={})
+        return self.levels[key]
 
     def points(self) -> int:
         """Grid points inside the truncation spheres, summed over particles."""
@@ -162,6 +191,8 @@ def build_stencils(
     if n:
         spectral_kernels.build_stencils(pos, env.sigma, env.sigma_dipole, env.cutoff, np.ascontiguousarray(cut_d), h,
                                         tuple(grid), start, count, disp, mono, dip, dipz, index, rows)
+    span = np.zeros((n, 2, 2), np.int64)
+    span[:, :, 1] = count[:, :2]
     tiles = tile_shape(tuple(grid))
     tile_start, tile_particles, particle_start, particle_entries = spectral_kernels.tile_lists(
         index, count, grid[0], grid[1], tiles[0], tiles[1])
@@ -171,4 +202,5 @@ def build_stencils(
         index=index, rows=rows, norm_m=(2.0 * np.pi * env.sigma**2) ** -1.5,
         norm_d=(2.0 * np.pi * env.sigma_dipole**2) ** -1.5, tile_shape=tiles, tile_start=tile_start,
         tile_particles=tile_particles, particle_start=particle_start, particle_entries=particle_entries,
+        span=span, truncation=float(truncation), hz=h[2],
     )

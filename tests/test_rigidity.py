@@ -11,7 +11,7 @@ from fcmfem.coupled import PairGuess, coupled_lubricated_mobility
 from fcmfem.domains import make_domain
 from fcmfem.dynamics import FCMModel, integrate
 from fcmfem.forcing import dipole_tensor, from_traceless5, to_traceless5
-from fcmfem.mobility import ShearFlow, solve_mobility, strain_scale
+from fcmfem.mobility import INNER_SHARE, ShearFlow, solve_mobility, strain_scale
 from fcmfem.placement import random_positions
 from fcmfem.preconditioner import pair_block, pair_preconditioner, positive_definite_above
 from fcmfem.run import run_table
@@ -86,7 +86,13 @@ def test_coupled_solution_meets_both_conditions_in_an_independent_solve(dense):
     # the iteration's own residual is read from the Arnoldi relation; a new FFT solve differs by
     # round-off only, so the tolerance holds to within a few percent of itself
     assert np.linalg.norm(strain) <= 1.05 * rtol * scale
-    assert np.allclose(bg.velocity + m.velocity, out.mobility.velocity, rtol=0, atol=1e-9)
+    # the iteration assembles the velocities from its products, each solved only as accurately
+    # as the inexact GMRES needs (INNER_SHARE of the tolerance's share; the spectral backend cuts
+    # envelopes and precision to match): an exact solve differs by at most that much per
+    # iteration (measured 3.8e-8 against this bound of 9e-7; 8e-15 with exact products)
+    v_dist = np.abs(out.mobility.velocity - bg.velocity).max()
+    bound = INNER_SHARE * out.mobility.iterations * rtol * v_dist
+    assert np.abs(bg.velocity + m.velocity - out.mobility.velocity).max() <= bound
     lub = interactions.Lubrication(range_radii=2.2, viscosity=MU)
     lp = interactions.lubrication_pairs(domain, positions, radii, lub)
     f = lp.forces(bg.velocity + m.velocity).force

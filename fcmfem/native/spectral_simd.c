@@ -41,7 +41,7 @@
 typedef int64_t i64;
 
 /* Version of this file's interface; the Python loader checks it. */
-int fcm_native_version(void) { return 6; }
+int fcm_native_version(void) { return 8; }
 
 /* Read-only inputs shared by spread and filter; all arrays C-contiguous, particles in kernel order. */
 typedef struct {
@@ -60,6 +60,7 @@ typedef struct {
     const double *norm_m;    /* (N,) */
     const double *norm_d;    /* (N,) */
     const void *rows;        /* (N,m,m,4) z ranges of each row (ROW_*), uint8 or int16 */
+    const i64 *span;         /* (N,2,2) window positions [lo, hi) along x and y holding rows */
     i64 row_bytes;           /* 1 (uint8) or 2 (int16) */
 } Stencil;
 
@@ -244,12 +245,12 @@ static inline void filter_sums(const acc_t *acc, double *out) {
 /* Tiles                                                                                       */
 /* ------------------------------------------------------------------------------------------ */
 
-/* Window positions of particle p whose grid index along an axis lies in [lo, hi): ia with
- * index[ax, p, ia] in range; returns how many, in increasing ia order, into out. */
+/* Window positions of particle p in its span along axis ax (0: x, 1: y) whose grid index lies
+ * in [lo, hi): ia with index[ax, p, ia] in range; returns how many, in increasing ia order, into out. */
 static i64 in_tile(const Stencil *s, int ax, i64 p, i64 lo, i64 hi, i64 *out) {
     const i64 *idx = AT3(s->index, s, ax, p);
     i64 k = 0;
-    for (i64 a = 0; a < s->count[3 * p + ax]; a++)
+    for (i64 a = s->span[4 * p + 2 * ax]; a < s->span[4 * p + 2 * ax + 1]; a++)
         if (idx[a] >= lo && idx[a] < hi) out[k++] = a;
     return k;
 }
@@ -321,7 +322,7 @@ static i64 component_stride(const Stencil *s) {
 }
 
 static void spread_tile(const Stencil *s, i64 t, const double *force, const double *gs, int use_f, int use_g,
-                        double *buf, i64 *ia_list, i64 *ib_list, double *f) {
+                        double *buf, i64 *ia_list, i64 *ib_list, void *f, int f32) {
     i64 x0, x1, y0, y1, m = s->m, nz = s->nz, nzb = column_length(s), ty = s->ty, stride = component_stride(s);
     tile_bounds(s, t, &x0, &x1, &y0, &y1);
     memset(buf, 0, sizeof(double) * 3 * stride);
@@ -344,11 +345,34 @@ static void spread_tile(const Stencil *s, i64 t, const double *force, const doub
                         col[m + ((z - m) % nz + nz) % nz] += col[z];
                         col[m + z % nz] += col[nz + m + z];
                     }
-                memcpy(f + k * nxyz + (i * s->ny + j) * nz, col + m, sizeof(double) * nz);
+                i64 at = k * nxyz + (i * s->ny + j) * nz;
+                if (f32) /* a single-precision solve: the grid is float, the buffer's sums double */
+                    for (i64 z = 0; z < nz; z++) ((float *)f)[at + z] = (float)col[m + z];
+                else
+                    memcpy((double *)f + at, col + m, sizeof(double) * nz);
             }
 }
 
-static void filter_tile(const Stencil *s, i64 t, const double *u, double weight, double *restrict buf,
+/* Buffer column col (m ghosts, nz points, m ghosts) from grid column src of nz doubles or floats. */
+static void load_column(double *col, const void *src, i64 at, int f32, i64 nz, i64 m) {
+    if (f32) {
+        const float *g = (const float *)src + at;
+        for (i64 z = 0; z < nz; z++) col[m + z] = g[z];
+    } else
+        memcpy(col + m, (const double *)src + at, sizeof(double) * nz);
+    /* the ghosts from the column just loaded (m may exceed nz) */
+    const double *c = col + m;
+    if (m <= nz) {
+        memcpy(col, c + nz - m, sizeof(double) * m);
+        memcpy(col + nz + m, c, sizeof(double) * m);
+    } else
+        for (i64 z = 0; z < m; z++) {
+            col[z] = c[((z - m) % nz + nz) % nz];
+            col[nz + m + z] = c[z % nz];
+        }
+}
+
+static void filter_tile(const Stencil *s, i64 t, const void *u, int f32, double weight, double *restrict buf,
                         i64 *ia_list, i64 *ib_list, double *part) {
     i64 x0, x1, y0, y1, m = s->m, nz = s->nz, nzb = column_length(s), ty = s->ty, row_bytes = s->row_bytes;
     const void *rows = s->rows;
@@ -357,19 +381,9 @@ static void filter_tile(const Stencil *s, i64 t, const double *u, double weight,
     /* the tile's columns with their periodic ghosts (m below, m above; m may exceed nz) */
     for (int k = 0; k < 3; k++)
         for (i64 i = x0; i < x1; i++)
-            for (i64 j = y0; j < y1; j++) {
-                double *col = column(buf, i, j, x0, y0, ty, nzb) + k * stride;
-                const double *src = u + k * nxyz + (i * s->ny + j) * nz;
-                memcpy(col + m, src, sizeof(double) * nz);
-                if (m <= nz) {
-                    memcpy(col, src + nz - m, sizeof(double) * m);
-                    memcpy(col + nz + m, src, sizeof(double) * m);
-                } else
-                    for (i64 z = 0; z < m; z++) {
-                        col[z] = src[((z - m) % nz + nz) % nz];
-                        col[nz + m + z] = src[z % nz];
-                    }
-            }
+            for (i64 j = y0; j < y1; j++)
+                load_column(column(buf, i, j, x0, y0, ty, nzb) + k * stride, u, k * nxyz + (i * s->ny + j) * nz, f32,
+                            nz, m);
     for (i64 q = s->tile_start[t]; q < s->tile_start[t + 1]; q++) {
         i64 p = s->tile_particles[q];
         double cm = weight * s->norm_m[p], cd = weight * s->norm_d[p];
@@ -407,27 +421,29 @@ static Workspace workspace(const Stencil *s, double *scratch, i64 *ilist) {
     return w;
 }
 
-/* f (3,nx,ny,nz) = the force density of eq 2-9.  scratch: threads x fcm_scratch_doubles doubles;
- * ilist: threads x 2m integers. */
-void fcm_spread(const Stencil *s, const double *force, const double *gs, int use_f, int use_g, double *f,
+/* f (3,nx,ny,nz) = the force density of eq 2-9, doubles or (f32) floats.  scratch: threads x
+ * fcm_scratch_doubles doubles; ilist: threads x 2m integers. */
+void fcm_spread(const Stencil *s, const double *force, const double *gs, int use_f, int use_g, void *f, int f32,
                 double *scratch, i64 *ilist, int threads) {
     #pragma omp parallel num_threads(threads)
     {
         Workspace w = workspace(s, scratch, ilist);
         #pragma omp for schedule(dynamic, 1)
-        for (i64 t = 0; t < s->ntiles; t++) spread_tile(s, t, force, gs, use_f, use_g, w.buf, w.ia, w.ib, f);
+        for (i64 t = 0; t < s->ntiles; t++) spread_tile(s, t, force, gs, use_f, use_g, w.buf, w.ia, w.ib, f, f32);
     }
 }
 
-/* vel (N,3), amom (N,3,3): the filtered moments of u (3,nx,ny,nz); part (E,12) per-tile sums.
+/* vel (N,3), amom (N,3,3): the filtered moments of u (3,nx,ny,nz), doubles or (f32) floats, summed in
+ * double; part (E,12) per-tile sums.
  * particle_start/particle_entries: each particle's entries of tile_particles, in a fixed order. */
 void fcm_filter(const Stencil *s, const i64 *particle_start, const i64 *particle_entries, double weight,
-                const double *u, double *part, double *vel, double *amom, double *scratch, i64 *ilist, int threads) {
+                const void *u, int f32, double *part, double *vel, double *amom, double *scratch, i64 *ilist,
+                int threads) {
     #pragma omp parallel num_threads(threads)
     {
         Workspace w = workspace(s, scratch, ilist);
         #pragma omp for schedule(dynamic, 1)
-        for (i64 t = 0; t < s->ntiles; t++) filter_tile(s, t, u, weight, w.buf, w.ia, w.ib, part);
+        for (i64 t = 0; t < s->ntiles; t++) filter_tile(s, t, u, f32, weight, w.buf, w.ia, w.ib, part);
         #pragma omp for
         for (i64 p = 0; p < s->n; p++) {
             double acc[12] = {0};

@@ -1,0 +1,165 @@
+"""Inexact solves of the spectral backend: envelopes cut, and transforms in single precision,
+as far as the accuracy asked allows.
+
+The rigidity iteration asks each of its products for a relative accuracy (``mobility._rigidity_cg``,
+inexact Krylov); the spectral backend meets it with the smallest truncation of
+``spectral.TRUNCATION_LADDER`` whose error bound ``spectral.truncation_error`` is within it, and
+from ``spectral.SINGLE_PRECISION_RTOL`` with single-precision transforms.  Checked here: a level
+is the same operator as stencils built at that truncation; the truncation bound holds (and is
+not loose by more than 10x) on an independent scene; single precision stays within its stated
+error; the rigidity iteration with adaptive products reaches the same answer as with exact
+ones, within its own tolerance, and the same converged answer when the tolerance is tight.
+"""
+
+import numpy as np
+import pytest
+
+from fcmfem import spectral_native
+from fcmfem.mobility import ShearFlow, solve_mobility
+from fcmfem.spectral import (SINGLE_PRECISION_ERROR, SINGLE_PRECISION_RTOL, TRUNCATION_LADDER, SpectralBackend,
+                             truncation_error, truncation_for)
+
+L, GRID = 24.0, (32, 32, 32)
+KERNELS = [pytest.param(True, id="native",
+                        marks=pytest.mark.skipif(not spectral_native.available(), reason="no C compiler")),
+           pytest.param(False, id="numba")]
+
+
+def scene(n=40, seed=3, radius=1.0):
+    """n spheres at random in the box with random forces (N,3) and dipoles (N,3,3); sigma = 0.56 a / dx."""
+    rng = np.random.default_rng(seed)
+    return (rng.uniform(0.0, L, (n, 3)), np.full(n, radius), rng.standard_normal((n, 3)),
+            rng.standard_normal((n, 3, 3)))
+
+
+def rel_max(a, ref):
+    """Largest error over particles relative to the RMS of the reference."""
+    return float(np.abs(a - ref).max() / np.sqrt(np.mean(ref**2)))
+
+
+def test_truncation_for_picks_the_smallest_level_within_rtol():
+    assert truncation_for(None, 6.0) == 6.0
+    assert truncation_for(1e-12, 6.0) == 6.0  # no level is accurate enough
+    assert truncation_for(1.0, 6.0) == TRUNCATION_LADDER[0]
+    for n in TRUNCATION_LADDER:
+        assert truncation_for(truncation_error(n), 6.0) == n
+    # never above the scene's own truncation
+    assert truncation_for(truncation_error(5.5), 5.0) == 5.0
+    assert truncation_for(truncation_error(4.5), 5.0) == 4.5
+
+
+@pytest.mark.parametrize("native", KERNELS)
+def test_a_level_is_the_operator_built_at_that_truncation(native):
+    pos, rad, f, g = scene()
+    full = SpectralBackend([L] * 3, 1.0, GRID, truncation=6.0, time_fft=False, native=native,
+                           adaptive_precision=False)
+    for n in TRUNCATION_LADDER:
+        built = SpectralBackend([L] * 3, 1.0, GRID, truncation=n, time_fft=False, native=native,
+                                adaptive_truncation=False)
+        ref = built.solve(pos, rad, f, g)
+        got = full.solve(pos, rad, f, g, rtol=truncation_error(n))
+        # the same sums in the same order: equal to round-off
+        for a, b in ((got.velocity, ref.velocity), (got.angular_velocity, ref.angular_velocity),
+                     (got.strain, ref.strain)):
+            assert rel_max(a, b) < 1e-13
+    # the levels were built once for this configuration, each solve counted at its level
+    assert full.stencil_builds == 1
+    assert full.truncation_solves == {f"{n:g}": 1 for n in TRUNCATION_LADDER}
+    assert sorted(full._stencils.levels) == list(TRUNCATION_LADDER)
+    # a new configuration drops them
+    full.solve(pos + 0.1, rad, f, g, rtol=truncation_error(5.0))
+    assert full.stencil_builds == 2 and list(full._stencils.levels) == [5.0]
+
+
+def test_adaptive_off_solves_exactly():
+    pos, rad, f, g = scene(n=10)
+    be = SpectralBackend([L] * 3, 1.0, GRID, time_fft=False, adaptive_truncation=False, adaptive_precision=False)
+    be.solve(pos, rad, f, g, rtol=1e-2)
+    assert be.truncation_solves == {"6": 1} and be.precision_solves == {"double": 1, "single": 0}
+    rep = be.report()
+    assert rep["adaptive_truncation"] is False and rep["adaptive_precision"] is False
+
+
+@pytest.mark.parametrize("native", KERNELS)
+@pytest.mark.parametrize("grid, side, n", [((32, 32, 32), 24.0, 40), ((48, 48, 48), 48.0, 300)])
+def test_single_precision_error_is_within_its_bound(native, grid, side, n):
+    rng = np.random.default_rng(7)
+    pos, rad = rng.uniform(0.0, side, (n, 3)), np.full(n, 1.5 * np.sqrt(np.pi) * side / grid[0])
+    f, g = rng.standard_normal((n, 3)), rng.standard_normal((n, 3, 3))
+    exact = SpectralBackend([side] * 3, 1.0, grid, time_fft=False, native=native, adaptive_truncation=False)
+    ref = exact.solve(pos, rad, f, g)
+    got = exact.solve(pos, rad, f, g, rtol=SINGLE_PRECISION_RTOL)
+    assert exact.precision_solves == {"double": 1, "single": 1}
+    err = max(rel_max(got.velocity, ref.velocity), rel_max(got.angular_velocity, ref.angular_velocity),
+              rel_max(got.strain, ref.strain))
+    # float32 transforms: round-off ~ 1e-7 per mode, a few times that at the particles
+    assert 1e-8 < err <= SINGLE_PRECISION_ERROR, err
+    # the fields of the last solve read in double, and the spectrum interpolates them at grid points
+    u = exact.velocity_field()
+    assert u.dtype == np.float64
+    idx = [(1, 2, 3), (5, 0, 7)]
+    pts = np.array([exact.grid_points()[i] for i in idx])
+    np.testing.assert_allclose(exact.sample_velocity(pts), [u[(slice(None),) + i] for i in idx],
+                               atol=1e-5 * np.abs(u).max())
+
+
+def test_truncation_error_bound_holds_on_an_independent_scene():
+    # sigma = 1.5 dx as in the benchmark the factor was measured on, but another box, grid and
+    # particle count; reference 8 sigma, whose own truncation error (~5e-13) is negligible
+    grid, side = (40, 40, 40), 40.0
+    radius = 1.5 * np.sqrt(np.pi)
+    rng = np.random.default_rng(11)
+    n = 60
+    pos, rad = rng.uniform(0.0, side, (n, 3)), np.full(n, radius)
+    f, g = rng.standard_normal((n, 3)), rng.standard_normal((n, 3, 3))
+    ref = SpectralBackend([side] * 3, 1.0, grid, truncation=8.0, time_fft=False).solve(pos, rad, f, g)
+    for n_sigma in TRUNCATION_LADDER + (6.0,):
+        m = SpectralBackend([side] * 3, 1.0, grid, truncation=n_sigma, time_fft=False).solve(pos, rad, f, g)
+        err = max(rel_max(m.velocity, ref.velocity), rel_max(m.angular_velocity, ref.angular_velocity),
+                  rel_max(m.strain, ref.strain))
+        bound = truncation_error(n_sigma)
+        assert err <= bound, (n_sigma, err, bound)
+        assert err >= 0.1 * bound, (n_sigma, err, bound)  # the bound is not loose by more than 10x
+
+
+def test_adaptive_rigidity_iteration_matches_exact_products():
+    # force-free spheres in shear made rigid by the stresslet iteration: every solve is a CG
+    # product asked for an accuracy (mobility._rigidity_cg), so the adaptive backend cuts most
+    rng = np.random.default_rng(5)
+    n, side, grid = 30, 24.0, (32, 32, 32)
+    pos, rad = rng.uniform(0.0, side, (n, 3)), np.full(n, 1.2)
+    bg = ShearFlow(rate=1.0, y0=0.5 * side)
+    rtol = 1e-6
+    def exact_backend():
+        return SpectralBackend([side] * 3, 1.0, grid, time_fft=False, adaptive_truncation=False,
+                               adaptive_precision=False)
+
+    ref = solve_mobility(exact_backend(), pos, rad, background=bg, rtol=1e-12)
+    exact = solve_mobility(exact_backend(), pos, rad, background=bg, rtol=rtol)
+    be = SpectralBackend([side] * 3, 1.0, grid, time_fft=False)
+    adaptive = solve_mobility(be, pos, rad, background=bg, rtol=rtol)
+    assert len(be.truncation_solves) > 1 and be.precision_solves["single"] > 0  # some products were cut
+    dist = ref.velocity - ref.background_velocity
+    for name, scale in (("velocity", dist), ("angular_velocity", ref.angular_velocity), ("stresslet", ref.stresslet)):
+        e_exact = float(np.abs(getattr(exact, name) - getattr(ref, name)).max() / np.sqrt(np.mean(scale**2)))
+        e_adapt = float(np.abs(getattr(adaptive, name) - getattr(ref, name)).max() / np.sqrt(np.mean(scale**2)))
+        # inexact Krylov (Bouras & Fraysse): each product's error is held to a tenth of the
+        # tolerance's share, so the answer moves by about the tolerance's own error, not more
+        assert e_adapt <= max(2.0 * e_exact, 10.0 * rtol), (name, e_adapt, e_exact)
+
+
+def test_adaptive_products_converge_to_the_exact_answer():
+    # with a tight tolerance the late products are asked for little and still cut, but the
+    # iteration's answer is the exact one: the inexactness does not limit the attainable accuracy
+    rng = np.random.default_rng(6)
+    n, side, grid = 20, 24.0, (32, 32, 32)
+    pos, rad = rng.uniform(0.0, side, (n, 3)), np.full(n, 1.2)
+    bg = ShearFlow(rate=1.0, y0=0.5 * side)
+    ref = solve_mobility(SpectralBackend([side] * 3, 1.0, grid, time_fft=False, adaptive_truncation=False,
+                                         adaptive_precision=False), pos, rad, background=bg, rtol=1e-11)
+    be = SpectralBackend([side] * 3, 1.0, grid, time_fft=False)
+    got = solve_mobility(be, pos, rad, background=bg, rtol=1e-10)
+    assert len(be.truncation_solves) > 1 and be.precision_solves["single"] > 0
+    dist = ref.velocity - ref.background_velocity
+    assert np.abs(got.velocity - ref.velocity).max() / np.sqrt(np.mean(dist**2)) < 1e-8
+    assert np.abs(got.stresslet - ref.stresslet).max() / np.sqrt(np.mean(ref.stresslet**2)) < 1e-8
