@@ -61,7 +61,7 @@ import numpy as np
 import scipy.fft
 from numpy.typing import ArrayLike
 
-from . import buffers, defaults, forcing, spectral_kernels, spectral_native
+from . import defaults, forcing, spectral_kernels, spectral_native
 from .forcing import Moments, velocity_gradient_moments_to
 from .spectral_stencils import Stencils, build_stencils
 
@@ -167,11 +167,9 @@ def irfftn_into(xh: np.ndarray, out: np.ndarray, workers: int) -> np.ndarray:
 
 
 def transform_buffers(grid: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The force grid (3,nx,ny,nz), its transform (3,nx,ny,nz//2+1) and the velocity grid (3,nx,ny,nz),
-    zeroed, on huge pages (``buffers``)."""
+    """The force grid (3,nx,ny,nz), its transform (3,nx,ny,nz//2+1) and the velocity grid (3,nx,ny,nz), zeroed."""
     nx, ny, nz = grid
-    return (buffers.zeros((3, nx, ny, nz)), buffers.zeros((3, nx, ny, nz // 2 + 1), np.complex128),
-            buffers.zeros((3, nx, ny, nz)))
+    return np.zeros((3, nx, ny, nz)), np.zeros((3, nx, ny, nz // 2 + 1), np.complex128), np.zeros((3, nx, ny, nz))
 
 
 _BARE_FFT_SECONDS: dict[tuple[tuple[int, int, int], int], float] = {}
@@ -313,9 +311,11 @@ class SpectralBackend:
         self._kz = 2.0 * np.pi * np.fft.rfftfreq(nz, d=self.spacing[2])
         keep = tuple(_non_nyquist(n, full) for n, full in zip(self.grid, (True, True, False)))
         self._inv_k2 = spectral_kernels.inverse_k2(self._kx, self._ky, self._kz, *keep)
-        # the three large arrays of a solve, reused by every solve (no allocation, no page faults)
+        # the three large arrays of a solve, reused by every solve: on this VM a first touch costs
+        # ~4 us per 4 KiB page, and the first solve of a 128^3 run spent 0.34 s (0.17 s after it)
         self._force_grid, self._u_hat, self._u = transform_buffers(self.grid)
         self._single: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # allocated when first used
+        self._k32: tuple | None = None
         self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # the last solve's three arrays
         self.precision_solves = {"double": 0, "single": 0}
         self._stencils: Stencils | None = None
@@ -329,6 +329,9 @@ class SpectralBackend:
             warm_kernels()
             # on this backend's own buffers, which the timing touches first (set-up, not the solves)
             self.bare_fft_s = bare_fft_seconds(self.grid, self.workers, work=(self._force_grid, self._u_hat, self._u))
+            if self.adaptive_precision:
+                for a in self._work_arrays(True):
+                    a.fill(0.0)  # their pages too
 
     # -- protocol ----------------------------------------------------------------------------
 
@@ -375,7 +378,8 @@ class SpectralBackend:
         t3 = time.perf_counter()
         rfftn_into(grid, fh, self.workers)
         t4 = time.perf_counter()
-        spectral_kernels.project(fh, self._kx, self._ky, self._kz, self._inv_k2, 1.0 / self.viscosity)
+        kx, ky, kz, inv_k2, inv_mu = self._wavenumbers(single)
+        spectral_kernels.project(fh, kx, ky, kz, inv_k2, inv_mu)
         t5 = time.perf_counter()
         irfftn_into(fh, u, self.workers)
         self._last = (grid, fh, u)
@@ -471,15 +475,24 @@ class SpectralBackend:
             raise RuntimeError("no solve yet")
         return np.asarray(self._last[2], dtype=np.float64)
 
+    def _wavenumbers(self, single: bool) -> tuple:
+        """kx, ky, kz, 1/k^2 and 1/mu of the projection, in float32 for a single-precision solve
+        (mixed with float64 the projection ran 20% slower than in double)."""
+        if not single:
+            return self._kx, self._ky, self._kz, self._inv_k2, 1.0 / self.viscosity
+        if self._k32 is None:
+            self._k32 = tuple(a.astype(np.float32) for a in (self._kx, self._ky, self._kz, self._inv_k2)) + (
+                np.float32(1.0 / self.viscosity),)
+        return self._k32
+
     def _work_arrays(self, single: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The force grid, its transform and the velocity grid of a solve in double or single precision."""
         if not single:
             return self._force_grid, self._u_hat, self._u
         if self._single is None:
             nx, ny, nz = self.grid
-            self._single = (buffers.zeros((3, nx, ny, nz), np.float32),
-                            buffers.zeros((3, nx, ny, nz // 2 + 1), np.complex64),
-                            buffers.zeros((3, nx, ny, nz), np.float32))
+            self._single = (np.zeros((3, nx, ny, nz), np.float32), np.zeros((3, nx, ny, nz // 2 + 1), np.complex64),
+                            np.zeros((3, nx, ny, nz), np.float32))
         return self._single
 
     def grid_points(self) -> np.ndarray:

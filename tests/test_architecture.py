@@ -17,7 +17,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "fcmfem"
 #: Bottom first.  A module may import any module of a strictly lower layer.  Package
 #: ``__init__`` files re-export their own children and are listed with them.
 LAYERS: list[list[str]] = [
-    ["defaults", "output", "theory", "trajectory", "restitution", "buffers"],  # closed forms, file output, arrays
+    ["defaults", "output", "theory", "trajectory", "restitution"],     # closed forms, file output
     ["particulate_viscosity"],                                         # closed forms built on theory
     ["cells", "spectral_kernels"],                                     # numba kernels on plain arrays
     ["domains", "vessels", "dps_kernels", "dps_lists", "encounters", "dps_species"],  # boxes, shapes, DPS kernels
