@@ -338,7 +338,7 @@ def chart(runs: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.0, 3.6))
+    fig, ax = plt.subplots(figsize=(7.4, 3.6))
     x = np.arange(len(runs))
     bottom = np.zeros(len(runs))
     colours = plt.get_cmap("tab10").colors
@@ -353,8 +353,8 @@ def chart(runs: list[dict], path: Path) -> None:
         ax.text(xi - 0.18, r["per_solve_s"], f"{r['user_ratio']:.2f}x", ha="center", va="bottom", fontsize=8)
     ax.set_xticks(x, [f"{r['workers']} worker{'s' if r['workers'] > 1 else ''}" for r in runs])
     ax.set_ylabel("seconds per solve")
-    ax.set_title(f"fcmfem run: {runs[0]['particles']} spheres, rigidity iteration", fontsize=10)
-    ax.legend(fontsize=7, ncol=2)
+    ax.set_title(f"fcmfem run: {runs[0]['particles']} spheres, rigidity iteration (median run)", fontsize=10)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

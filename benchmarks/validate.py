@@ -252,13 +252,22 @@ def accuracy_rows(d: dict) -> list[dict]:
 def spectral_cost_rows(d: dict) -> list[dict]:
     out = []
     for r in d["user_runs"]:
-        if r.get("kernels", "native") != "native":
-            continue  # the numba fallback's runs are in the data file, beside them, not a case
+        if r.get("kernels", "native") != "native" or r.get("products", "adaptive") != "adaptive":
+            continue  # the numba fallback's and the exact products' runs are beside them in the data, not cases
         out.append(row(f"spectral solve / bare FFTs in a user's fcmfem run, {r['particles']} spheres, "
-                       f"{d['grid']}^3, {r['workers']} worker(s), compiled kernels", "3 rfftn + 3 irfftn of the grid, same run",
+                       f"{d['grid']}^3, {r['workers']} worker(s), compiled kernels, default products",
+                       "3 rfftn + 3 irfftn of the grid, same run",
                        r["user_ratio"], 1.5, "<= 1.5 (the issue's target)", r["user_ratio"] <= 1.5,
                        (f"over its own FFT phases {r['own_fft_ratio']:.2f}x; " if "own_fft_ratio" in r else "")
-                       + "the FMA floor here is 1.05-1.5x: docs/spectral.md"))
+                       + "the machine's speed drifts +-30% between the bare-FFT timing and the solves: docs/spectral.md"))
+    acc = {r["products"]: r for r in d.get("products_accuracy", [])}
+    if "adaptive" in acc and "exact" in acc:
+        for q in ("V", "Omega", "S"):
+            a, e = acc["adaptive"][q], acc["exact"][q]
+            out.append(row(f"user's fcmfem run with adaptive rigidity products: {q} error against the run converged "
+                           "to 1e-10", "the same run with exact products (today's default accuracy)", a, e,
+                           "<= 1.1x the exact products' error", a <= 1.1 * e,
+                           "max over particles / RMS; both are the rigidity tolerance's error"))
     return out
 
 

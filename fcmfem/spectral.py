@@ -38,11 +38,16 @@ max error over particles relative to the RMS, against 9 sigma): the default 6 si
 dipole ball of its own (``dipole_truncation``) of 6 sigma' raises the Omega and E errors to 2e-6,
 6.5 sigma' to 2e-7; 7 sigma' keeps them for 0.83 of the dipole points (the default stays 6 sigma).
 
-Cost (same scene, table 1; the shared 2-core machine at a load average of 7-9, so ratios within
-one run only): one solve costs 1.9-2.4 times the bare FFTs it needs (3 rfftn + 3 irfftn, timed
-by the backend at construction, ``report()['bare_fft_s']``), spreading and filtering together
-about as much as the six FFTs: the stencils cover the grid 5.8 times (3054 points per sphere)
-and each point costs ~5 ns per pass at 128^3, where the grid streams through the L2 cache.
+Inexact solves: a solve asked for a relative accuracy rtol (the rigidity iteration's products)
+cuts its envelopes to the smallest truncation whose error bound is within it
+(``truncation_for``, built as a level of the configuration's stencils) and, from rtol = 1e-5,
+transforms in single precision; in a user's run (docs/spectral.md) seven of eight products are
+cut, the solves cost 0.83-0.86 of exact ones and the answers are the same to two digits.
+
+Cost (docs/spectral.md, benchmarks/bench_spectral.py): a user's rigidity solve costs about 1.5-1.6
+times the bare FFTs it needs (3 rfftn + 3 irfftn, timed by the backend at construction,
+``report()['bare_fft_s']``); the stencils cover the grid 5.8 times at 6 sigma (3054 points per
+sphere) and spreading and filtering an exact product cost about half the six FFTs.
 
 Single-sphere truths the tests use (cubic box of side L, exact up to exponentially small terms):
 V 6 pi mu a / F = 1 - 2.8373 a/L + 4 (a/L)^3 (Hasimoto's constant; the cubic term is the k = 0
