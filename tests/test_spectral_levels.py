@@ -71,6 +71,18 @@ def test_a_level_is_the_operator_built_at_that_truncation(native):
     assert full.stencil_builds == 2 and list(full._stencils.levels) == [5.0]
 
 
+def test_a_level_keeps_a_smaller_dipole_ball():
+    # dipole_truncation 6 sigma' = 4.8 sigma: levels above it keep that ball, levels below cut it
+    pos, rad, f, g = scene(n=25, seed=8)
+    full = SpectralBackend([L] * 3, 1.0, GRID, truncation=6.0, dipole_truncation=6.0, time_fft=False,
+                           adaptive_precision=False)
+    for n in TRUNCATION_LADDER:
+        built = SpectralBackend([L] * 3, 1.0, GRID, truncation=n, dipole_truncation=6.0, time_fft=False,
+                                adaptive_truncation=False)
+        ref, got = built.solve(pos, rad, f, g), full.solve(pos, rad, f, g, rtol=truncation_error(n))
+        assert rel_max(got.strain, ref.strain) < 1e-13 and rel_max(got.velocity, ref.velocity) < 1e-13
+
+
 def test_adaptive_off_solves_exactly():
     pos, rad, f, g = scene(n=10)
     be = SpectralBackend([L] * 3, 1.0, GRID, time_fft=False, adaptive_truncation=False, adaptive_precision=False)
