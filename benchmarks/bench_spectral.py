@@ -76,10 +76,15 @@ def scene(n_grid: int, count: int, seed: int = 0):
     return side, radius, pos, rng.normal(size=(count, 3)), rng.normal(size=(count, 3, 3))
 
 
+def max_error(a: np.ndarray, ref: np.ndarray, scale: np.ndarray | None = None) -> float:
+    """max |a - ref| over particles relative to the RMS of scale (default: of ref)."""
+    return float(np.abs(a - ref).max() / np.sqrt(np.mean((ref if scale is None else scale) ** 2)))
+
+
 def moment_errors(m, ref) -> list[float]:
-    """max |error| over particles relative to the RMS of the reference, for V, Omega and E."""
-    return [float(np.abs(a - b).max() / np.sqrt(np.mean(b**2)))
-            for a, b in ((m.velocity, ref.velocity), (m.angular_velocity, ref.angular_velocity), (m.strain, ref.strain))]
+    """``max_error`` of V, Omega and E."""
+    return [max_error(a, b) for a, b in ((m.velocity, ref.velocity), (m.angular_velocity, ref.angular_velocity),
+                                         (m.strain, ref.strain))]
 
 
 def min_phases(be: SpectralBackend, repeats: int, solve) -> dict[str, float]:
@@ -245,9 +250,9 @@ def products_accuracy(n_grid: int, runs: list[dict], out_root: Path) -> list[dic
     for products in ("adaptive", "exact"):
         run = next(r for r in runs if r["workers"] == 2 and r["products"] == products and r["kernels"] == "native")
         res = json.loads((Path(run["out"]) / "results.json").read_text())
-        err = {name: float(np.abs(np.array(res[key]) - ref_val).max() / np.sqrt(np.mean(scale**2)))
-               for name, key, ref_val, scale in (("V", "velocity", v_ref, dist), ("Omega", "angular_velocity", w_ref, w_ref),
-                                                 ("S", "stresslet", s_ref, s_ref))}
+        err = {name: max_error(np.array(res[key]), ref_val, scale)
+               for name, key, ref_val, scale in (("V", "velocity", v_ref, dist), ("Omega", "angular_velocity", w_ref, None),
+                                                 ("S", "stresslet", s_ref, None))}
         rows.append({"products": products, "iterations": res["solver"]["rigidity_iterations"], **err})
         print(f"{products:>8} {rows[-1]['iterations']:>10} {err['V']:>9.2e} {err['Omega']:>9.2e} {err['S']:>9.2e}")
     return rows

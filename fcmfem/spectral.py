@@ -367,7 +367,8 @@ class SpectralBackend:
         if level < self.truncation:
             rebuilt = rebuilt or level not in st.levels
             st = st.at(level)
-        self.truncation_solves[f"{level:g}"] = self.truncation_solves.get(f"{level:g}", 0) + 1
+        key = f"{level:g}"
+        self.truncation_solves[key] = self.truncation_solves.get(key, 0) + 1
         grid, fh, u = self._work_arrays(single)
         self.precision_solves["single" if single else "double"] += 1
         t1 = time.perf_counter()
@@ -560,14 +561,17 @@ class SpectralBackend:
         return out
 
     def filter_grid(self, u: np.ndarray, st: Stencils, want_strain: bool = True) -> Moments:
-        """Moments V, Omega, E of a grid velocity u (3,nx,ny,nz) at the stencils' particles (their order)."""
+        """Moments V, Omega, E of a grid velocity u (3,nx,ny,nz) at the stencils' particles (their order).
+
+        The compiled kernels read float32 grids as they are; everything else is read as float64.
+        """
         vel = np.zeros((st.n, 3))
         amom = np.zeros((st.n, 3, 3))
         weight = float(np.prod(self.spacing))
+        u = np.ascontiguousarray(u, dtype=np.float32 if self.native and u.dtype == np.float32 else np.float64)
         if st.n and self.native:
             spectral_native.filter(st, u, weight, vel, amom, self.threads, self._scratch)
         elif st.n:
-            u = u if u.dtype == np.float64 else u.astype(np.float64)
             spectral_kernels.filter(st.tile_start, st.tile_particles, st.tile_shape, st.particle_start,
                                     st.particle_entries, st.span, st.disp, st.mono, st.dip, st.dipz, st.index,
                                     st.rows, st.norm_m, st.norm_d, weight, u, vel, amom)

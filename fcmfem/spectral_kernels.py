@@ -86,17 +86,14 @@ def build_stencils(pos, sig_m, sig_d, cut, cut_d, h, shape, start, count, disp, 
                 index[ax, p, i] = (lo + i) % n
         for i in range(count[p, 2]):
             dipz[p, i] = dip[2, p, i] * disp[2, p, i]
-        fill_rows(pos, disp, start, count, cut[p], cut_d[p], h[2], p, rows)
+        fill_rows(pos, disp, start, count, cut[p], cut_d[p], h[2], p, rows, 0, count[p, 0], 0, count[p, 1])
 
 
 @numba.njit(cache=True)
-def fill_rows(pos, disp, start, count, cut, cut_d, hz, p, rows, a0=0, a1=-1, b0=0, b1=-1):
-    """rows[p] (M,M,4): the z ranges of the rows [a0, a1) x [b0, b1) (default: the whole window) of
-    particle p inside the ball of radius cut and inside the ball of radius cut_d (clipped to the
-    first), ``ROW_*`` columns."""
+def fill_rows(pos, disp, start, count, cut, cut_d, hz, p, rows, a0, a1, b0, b1):
+    """rows[p] (M,M,4): the z ranges of the window rows [a0, a1) x [b0, b1) of particle p inside
+    the ball of radius cut and inside the ball of radius cut_d (clipped to the first), ``ROW_*`` columns."""
     rc2, rd2 = cut * cut, cut_d * cut_d
-    a1 = count[p, 0] if a1 < 0 else a1
-    b1 = count[p, 1] if b1 < 0 else b1
     for a in range(a0, a1):
         for b in range(b0, b1):
             r2 = disp[0, p, a] ** 2 + disp[1, p, b] ** 2

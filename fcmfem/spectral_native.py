@@ -200,9 +200,6 @@ def filter(st: Stencils, u: np.ndarray, weight: float, vel: np.ndarray, amom: np
            scratch: Scratch) -> None:
     """vel (N,3) = V, amom (N,3,3) = A of ``spectral_kernels.filter`` for the grid velocity u (3,nx,ny,nz),
     float64 or float32 (summed in double either way)."""
-    if u.dtype not in (np.float64, np.float32):
-        u = u.astype(float)
-    u = np.ascontiguousarray(u)
     s = stencil_struct(st, u.shape[1:])
     buf, lists = scratch.get(s, threads)
     part = np.empty((st.tile_particles.size, 12))

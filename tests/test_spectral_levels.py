@@ -32,9 +32,9 @@ def scene(n=40, seed=3, radius=1.0):
             rng.standard_normal((n, 3, 3)))
 
 
-def rel_max(a, ref):
-    """Largest error over particles relative to the RMS of the reference."""
-    return float(np.abs(a - ref).max() / np.sqrt(np.mean(ref**2)))
+def rel_max(a, ref, scale=None):
+    """Largest error over particles relative to the RMS of scale (default: of the reference)."""
+    return float(np.abs(a - ref).max() / np.sqrt(np.mean((ref if scale is None else scale) ** 2)))
 
 
 def test_truncation_for_picks_the_smallest_level_within_rtol():
@@ -153,8 +153,8 @@ def test_adaptive_rigidity_iteration_matches_exact_products():
     assert len(be.truncation_solves) > 1 and be.precision_solves["single"] > 0  # some products were cut
     dist = ref.velocity - ref.background_velocity
     for name, scale in (("velocity", dist), ("angular_velocity", ref.angular_velocity), ("stresslet", ref.stresslet)):
-        e_exact = float(np.abs(getattr(exact, name) - getattr(ref, name)).max() / np.sqrt(np.mean(scale**2)))
-        e_adapt = float(np.abs(getattr(adaptive, name) - getattr(ref, name)).max() / np.sqrt(np.mean(scale**2)))
+        e_exact = rel_max(getattr(exact, name), getattr(ref, name), scale)
+        e_adapt = rel_max(getattr(adaptive, name), getattr(ref, name), scale)
         # inexact Krylov (Bouras & Fraysse): each product's error is held to a tenth of the
         # tolerance's share, so the answer moves by about the tolerance's own error, not more
         assert e_adapt <= max(2.0 * e_exact, 10.0 * rtol), (name, e_adapt, e_exact)
@@ -173,5 +173,5 @@ def test_adaptive_products_converge_to_the_exact_answer():
     got = solve_mobility(be, pos, rad, background=bg, rtol=1e-10)
     assert len(be.truncation_solves) > 1 and be.precision_solves["single"] > 0
     dist = ref.velocity - ref.background_velocity
-    assert np.abs(got.velocity - ref.velocity).max() / np.sqrt(np.mean(dist**2)) < 1e-8
-    assert np.abs(got.stresslet - ref.stresslet).max() / np.sqrt(np.mean(ref.stresslet**2)) < 1e-8
+    assert rel_max(got.velocity, ref.velocity, dist) < 1e-8
+    assert rel_max(got.stresslet, ref.stresslet) < 1e-8
