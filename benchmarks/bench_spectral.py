@@ -26,7 +26,10 @@ Tables:
   5. the floor: the FMA instructions of spreading and filtering at this CPU's peak rate
      (benchmarks/fma_rate.c) plus the measured FFTs and projection, against the bare FFTs;
   6. the answers of the user's run with adaptive and with exact products against the same run
-     converged to a tolerance of 1e-10 with exact products.
+     converged to a tolerance of 1e-10 with exact products;
+  7. the z transforms fused into the tiles (``native/column_fft.h``): the column transforms alone
+     against pocketfft's z pass on the same float32 grid, a single-precision FFT pair with each,
+     and a G-only product of the user's kind with and without the fusion, alternating.
 
 Every kernel time is the smallest of several repeats (the machine is shared; the minimum is the
 least disturbed); the user's run is one run, as a user would see it.  Writes
@@ -56,8 +59,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from fcmfem import defaults  # noqa: E402
+from fcmfem import defaults, spectral_native  # noqa: E402
 from fcmfem.spectral import SpectralBackend  # noqa: E402
+from fcmfem.spectral_fft import xy_into  # noqa: E402
 
 SIGMA_OVER_DX = 1.5
 TRUNCATIONS = ((6.0, None), (5.0, None), (4.0, None), (6.0, 6.0), (6.0, 6.5), (6.0, 7.0))
@@ -216,7 +220,7 @@ def user_runs(n_grid: int, out_root: Path) -> list[dict]:
         print(f"{row['kernels']:>7} {products:>8} {workers:>7} {row['particles']:>5} {row['solves']:>6} "
               f"{row['solve_s']:>8.3f} {per_solve:>9.4f} {row['backend_mean_s']:>8.4f} {row['bare_fft_s']:>8.4f} "
               f"{row['user_ratio']:>10.2f} {row['own_fft_ratio']:>13.2f}  {levels} / "
-              f"{row['precision_solves']['single']} single")
+              + " ".join(f"{k}:{v}" for k, v in row["precision_solves"].items() if v))
         rows.append(row)
     return rows
 
@@ -256,6 +260,82 @@ def products_accuracy(n_grid: int, runs: list[dict], out_root: Path) -> list[dic
         rows.append({"products": products, "iterations": res["solver"]["rigidity_iterations"], **err})
         print(f"{products:>8} {rows[-1]['iterations']:>10} {err['V']:>9.2e} {err['Omega']:>9.2e} {err['S']:>9.2e}")
     return rows
+
+
+def min_seconds(fn, repeats: int) -> float:
+    """Smallest wall time of repeats calls of fn()."""
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def fused_table(n_grid: int, count: int, repeats: int) -> dict | None:
+    """Table 7: where the fused z transforms' saving comes from.
+
+    (a) The transforms alone on a (3, n, n, n) float32 grid: pocketfft's z pass (scipy's binding)
+    and the column transforms, each reading and writing the whole grid; a single-precision FFT
+    pair (3 rfftn + 3 irfftn) by pocketfft and by pocketfft's x-y passes with the column z pass.
+    (b) A G-only product asked for 1e-2 (single precision, float sums, 4 sigma) of the scene, fused
+    and not, alternating: phases, minimum over repeats.
+    """
+    if not spectral_native.fused_supported(n_grid):
+        print("\n7. fused z transforms: not supported by this build (AVX2) or grid, skipped")
+        return None
+    from scipy.fft._pocketfft import pypocketfft as pocket
+
+    nh = n_grid // 2 + 1
+    x = np.random.default_rng(0).standard_normal((3, n_grid, n_grid, n_grid)).astype(np.float32)
+    xh = np.zeros((3, n_grid, n_grid, nh), np.complex64)
+    cols, spec = x.reshape(-1, n_grid), xh.reshape(-1, nh)
+    print(f"\n7. fused z transforms, {n_grid}^3 float32 grid, min of {3 * repeats}: (a) the transforms alone")
+    print(f"{'workers':>7} {'pocket_z_fwd':>12} {'column_z_fwd':>12} {'pocket_z_inv':>12} {'column_z_inv':>12} "
+          f"{'pair_pocket':>11} {'pair_xy+col':>11}")
+    alone = []
+    for w in WORKERS:
+        t = {
+            "pocketfft_z_forward_s": lambda: pocket.r2c(x, (3,), True, 0, xh, w),
+            "column_z_forward_s": lambda: spectral_native.column_fft(cols, spec, False, w),
+            "pocketfft_z_inverse_s": lambda: pocket.c2r(xh, (3,), n_grid, False, 0, x, w),
+            "column_z_inverse_s": lambda: spectral_native.column_fft(cols, spec, True, w),
+            "pair_pocketfft_s": lambda: (pocket.r2c(x, (1, 2, 3), True, 0, xh, w),
+                                         pocket.c2r(xh, (1, 2, 3), n_grid, False, 2, x, w)),
+            "pair_xy_column_s": lambda: (spectral_native.column_fft(cols, spec, False, w),
+                                         xy_into(xh, xh, True, w), xy_into(xh, xh, False, w),
+                                         spectral_native.column_fft(cols, spec, True, w)),
+        }
+        row = {"workers": w, **{k: min_seconds(fn, 3 * repeats) for k, fn in t.items()}}
+        alone.append(row)
+        print(f"{w:>7} " + " ".join(f"{row[k]:>12.4f}" for k in list(t)[:4])
+              + f" {row['pair_pocketfft_s']:>11.4f} {row['pair_xy_column_s']:>11.4f}")
+    side, radius, pos, _, dipole = scene(n_grid, count)
+    radii = np.full(count, radius)
+    print("(b) a G-only product asked for 1e-2, fused and not (phases, min over repeats)")
+    print(f"{'workers':>7} {'fused':>5} " + " ".join(f"{k:>8}" for k in PHASES) + f" {'total':>8}")
+    products = []
+    for w in WORKERS:
+        bes = {}
+        for fused in (True, False):
+            be = SpectralBackend([side] * 3, 1.0, (n_grid,) * 3, workers=w, time_fft=False)
+            be.fused = fused
+            be.solve(pos, radii, None, dipole, rtol=1e-2)  # stencils and their level built
+            bes[fused] = be
+        best = {True: {}, False: {}}
+        for _ in range(repeats):
+            for fused, be in bes.items():
+                be.solve(pos, radii, None, dipole, rtol=1e-2)
+                for key, value in be.timings.as_dict().items():
+                    best[fused][key] = min(best[fused].get(key, math.inf), value)
+        for fused in (True, False):
+            b = best[fused]
+            b["total"] = sum(b[k] for k in PHASES)
+            print(f"{w:>7} {'yes' if fused else 'no':>5} " + " ".join(f"{b[k]:>8.4f}" for k in PHASES)
+                  + f" {b['total']:>8.4f}")
+            products.append({"workers": w, "fused": fused, "phases_s": b,
+                             "precision_solves": dict(bes[fused].precision_solves)})
+    return {"alone": alone, "products": products}
 
 
 REFERENCE_GRID_FACTOR = 2  # table 2b: the converged reference is this much finer per axis
@@ -391,6 +471,7 @@ def main() -> None:
         "user_runs": user_runs(n_grid, args.out),
     }
     data["products_accuracy"] = products_accuracy(n_grid, data["user_runs"], args.out)
+    data["fused"] = fused_table(n_grid, count, repeats)
     default = next(r for r in data["accuracy"] if r["truncation"] == defaults.TRUNCATION and r["dipole_truncation"] is None)
     data["floor"] = floor_table(data["phases"], default["points_per_particle"] * count, args.out)
     print(f"\nbenchmark wall time {time.perf_counter() - t0:.0f} s")

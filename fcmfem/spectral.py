@@ -39,15 +39,18 @@ dipole ball of its own (``dipole_truncation``) of 6 sigma' raises the Omega and 
 6.5 sigma' to 2e-7; 7 sigma' keeps them for 0.83 of the dipole points (the default stays 6 sigma).
 
 Inexact solves: a solve asked for a relative accuracy rtol (the rigidity iteration's products)
-cuts its envelopes to the smallest truncation whose error bound is within it
-(``truncation_for``, built as a level of the configuration's stencils) and, from rtol = 1e-5,
-transforms in single precision; in a user's run (docs/spectral.md) seven of eight products are
-cut, the solves cost 0.83-0.86 of exact ones and the answers are the same to two digits.
+runs in single precision where its round-off fits, cuts its envelopes to the smallest truncation
+whose error bound is within what is left (``truncation_for``, built as a level of the
+configuration's stencils), and sums its filter in float where that costs no larger truncation
+(``SpectralBackend.plan``).  A single-precision solve on a grid whose z extent is a power of two
+does its z transforms in the compiled kernels' tiles (``native/column_fft.h``), which saves the
+two passes over the grid pocketfft's z transforms make; pocketfft does the x and y passes.
 
-Cost (docs/spectral.md, benchmarks/bench_spectral.py): a user's rigidity solve costs about 1.5-1.6
-times the bare FFTs it needs (3 rfftn + 3 irfftn, timed by the backend at construction,
-``report()['bare_fft_s']``); the stencils cover the grid 5.8 times at 6 sigma (3054 points per
-sphere) and spreading and filtering an exact product cost about half the six FFTs.
+Cost (docs/spectral.md, benchmarks/bench_spectral.py): ``report()['solve_over_bare_fft']`` is a
+solve against the bare FFTs it needs (3 rfftn + 3 irfftn in double, scipy's pocketfft, timed by
+the backend at construction, ``report()['bare_fft_s']``); the stencils cover the grid 5.8 times
+at 6 sigma (3054 points per sphere) and spreading and filtering an exact product cost about half
+the six FFTs.
 
 Single-sphere truths the tests use (cubic box of side L, exact up to exponentially small terms):
 V 6 pi mu a / F = 1 - 2.8373 a/L + 4 (a/L)^3 (Hasimoto's constant; the cubic term is the k = 0
@@ -56,42 +59,42 @@ mode of the Gaussian's exp(-k^2 sigma^2) - 1), Omega 8 pi mu a^3 / T = 1 - (4 pi
 
 from __future__ import annotations
 
-import ctypes
 import logging
 import time
 from dataclasses import dataclass, fields
 
 import numba
 import numpy as np
-import scipy.fft
 from numpy.typing import ArrayLike
 
 from . import defaults, forcing, spectral_kernels, spectral_native
 from .forcing import Moments, velocity_gradient_moments_to
+from .spectral_fft import (bare_fft_seconds, irfftn_into, keep_large_arrays_on_the_heap, rfftn_into,
+                           transform_buffers, xy_into, z_irfft_into)
 from .spectral_stencils import Stencils, build_stencils
 
 log = logging.getLogger(__name__)
-
-try:  # scipy's own pocketfft binding, which writes into given arrays (scipy.fft allocates its results)
-    from scipy.fft._pocketfft import pypocketfft as _pocketfft
-except ImportError:  # pragma: no cover - a scipy without it: the public functions, and a copy
-    _pocketfft = None
 
 #: sigma/dx below which an envelope counts as under-resolved (the thesis used sigma = 1.5 dx).
 MIN_POINTS_PER_SIGMA = 1.0
 #: sigma/dx of the thesis's runs, quoted in warnings as the recommended resolution.
 THESIS_POINTS_PER_SIGMA = 1.5
-#: Repeats of the bare-FFT timing a backend takes at construction (the minimum is reported).
-BARE_FFT_REPEATS = 3
 #: Truncations (monopole sigmas) an inexact solve may cut its envelopes to, smallest first.
 TRUNCATION_LADDER = (4.0, 4.5, 5.0, 5.5)
 #: Measured prefactor of the truncation error bound (``truncation_error``).
 TRUNCATION_ERROR_SCALE = 5.0
-#: Bound on the relative error single-precision transforms add to V, Omega and E (measured 3e-7 to
-#: 8e-7, max over particles relative to the RMS, on 32^3 and 64^3: tests/test_spectral_levels.py).
-SINGLE_PRECISION_ERROR = 1e-6
-#: Accuracy from which an inexact solve transforms in single precision (10x its round-off).
-SINGLE_PRECISION_RTOL = 10.0 * SINGLE_PRECISION_ERROR
+#: Bound on the relative error a single-precision solve (float32 grids and transforms, spreading
+#: summed in float by the compiled kernels) adds to V, Omega and E: measured 4e-7 to 8e-7, max over
+#: particles relative to the RMS, on 32^3 to 64^3 (tests/test_spectral_levels.py).
+SINGLE_PRECISION_ERROR = 2e-6
+#: Bound on the relative error of a single-precision solve whose filter also sums in float (the
+#: compiled kernels, ``spectral_native.filter``): measured 4e-7 to 1.6e-6, largest in E, where the
+#: sums cancel (tests/test_spectral_levels.py).
+FLOAT_SUMS_ERROR = 1e-5
+
+
+#: Error bound of each precision of a solve (``SpectralBackend.plan``).
+PRECISION_ERROR = {"double": 0.0, "single": SINGLE_PRECISION_ERROR, "single_sums": FLOAT_SUMS_ERROR}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -124,6 +127,62 @@ def truncation_for(rtol: float | None, base: float) -> float:
     return base
 
 
+def plan_solve(rtol: float | None, base: float, adaptive_truncation: bool = True, adaptive_precision: bool = True,
+               float_sums: bool = True) -> tuple[str, float]:
+    """The precision and the truncation (monopole sigmas) of a solve asked for a relative accuracy rtol
+    of its moments (None: exact, in double at the scene's truncation ``base``).
+
+    Precisions: "double"; "single" (float32 grids and transforms, spreading summed in float,
+    filtering in double); "single_sums" (the filter's sums in float too: the compiled kernels,
+    ``float_sums``).  Their error bounds (``PRECISION_ERROR``) and the truncation's
+    (``truncation_error``) add up to within rtol, chosen in the order of what they save: the
+    transforms' precision first (the FFTs are most of a solve; single where rtol allows its
+    round-off), then the smallest truncation of the ladder within what is left
+    (``truncation_for``), then float sums where their larger error leaves that truncation as it
+    is.  Not adaptive in one: double, or the scene's truncation.
+    """
+    if rtol is None:
+        return "double", base
+
+    def level(error: float) -> float:
+        return truncation_for(rtol - error, base) if adaptive_truncation else base
+
+    if not adaptive_precision or rtol < SINGLE_PRECISION_ERROR:
+        return "double", level(0.0)
+    cut = level(SINGLE_PRECISION_ERROR)
+    if float_sums and rtol >= FLOAT_SUMS_ERROR and level(FLOAT_SUMS_ERROR) == cut:
+        return "single_sums", cut
+    return "single", cut
+
+
+def resolution_warnings(size: np.ndarray, h: float, truncation: float, radii: ArrayLike) -> list[str]:
+    """Warnings for spheres of these radii on a grid of largest spacing h in a box of lengths size (3,):
+    under-resolved envelopes (sigma/dx below ``MIN_POINTS_PER_SIGMA``) and cutoffs past half the box."""
+    radii = np.atleast_1d(np.asarray(radii, dtype=float))
+    out: list[str] = []
+    if radii.size == 0:
+        return out
+    a_min = float(radii.min())
+    for name, sig in (("sigma", float(forcing.monopole_sigma(a_min))), ("sigma'", float(forcing.dipole_sigma(a_min)))):
+        ratio = sig / h
+        if ratio < MIN_POINTS_PER_SIGMA:
+            need = np.ceil(size * THESIS_POINTS_PER_SIGMA / sig).astype(int)
+            out.append(
+                f"grid under-resolves the envelope {name} = {sig:.4g} of radius {a_min:.4g}: "
+                f"{name}/dx = {ratio:.2f} < {MIN_POINTS_PER_SIGMA}; relative errors ~ "
+                f"exp(-pi^2 ({name}/dx)^2) = {np.exp(-(np.pi * ratio) ** 2):.1e}. Need at least "
+                f"{MIN_POINTS_PER_SIGMA} point per {name} ({THESIS_POINTS_PER_SIGMA} as in the thesis: "
+                f"grid >= {need.tolist()})"
+            )
+    cut = truncation * float(forcing.monopole_sigma(radii.max()))
+    if cut > 0.5 * float(size.min()):
+        out.append(
+            f"envelope cutoff {cut:.4g} ({truncation} sigma of radius {radii.max():.4g}) exceeds half the "
+            f"smallest box length {0.5 * size.min():.4g}: the envelope is cut at the minimum image"
+        )
+    return out
+
+
 # ----------------------------------------------------------------------------------------------
 # Timings
 # ----------------------------------------------------------------------------------------------
@@ -153,77 +212,6 @@ class SolveTimings:
         out = {f.name: scale * getattr(self, f.name) for f in fields(self)}
         out["total"] = scale * self.total
         return out
-
-
-def rfftn_into(x: np.ndarray, out: np.ndarray, workers: int) -> np.ndarray:
-    """out (3,nx,ny,nz//2+1) = scipy.fft.rfftn(x, axes=(1, 2, 3)) of x (3,nx,ny,nz), no allocation."""
-    if _pocketfft is None:  # pragma: no cover
-        out[...] = scipy.fft.rfftn(x, axes=(1, 2, 3), workers=workers)
-        return out
-    return _pocketfft.r2c(x, (1, 2, 3), True, 0, out, workers)
-
-
-def irfftn_into(xh: np.ndarray, out: np.ndarray, workers: int) -> np.ndarray:
-    """out (3,nx,ny,nz) = scipy.fft.irfftn(xh, s=out.shape[1:], axes=(1, 2, 3)); xh is left as it was."""
-    if _pocketfft is None:  # pragma: no cover
-        out[...] = scipy.fft.irfftn(xh, s=out.shape[1:], axes=(1, 2, 3), workers=workers)
-        return out
-    return _pocketfft.c2r(xh, (1, 2, 3), out.shape[3], False, 2, out, workers)
-
-
-def transform_buffers(grid: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The force grid (3,nx,ny,nz), its transform (3,nx,ny,nz//2+1) and the velocity grid (3,nx,ny,nz), zeroed."""
-    nx, ny, nz = grid
-    return np.zeros((3, nx, ny, nz)), np.zeros((3, nx, ny, nz // 2 + 1), np.complex128), np.zeros((3, nx, ny, nz))
-
-
-_BARE_FFT_SECONDS: dict[tuple[tuple[int, int, int], int], float] = {}
-
-
-def bare_fft_seconds(grid: tuple[int, int, int], workers: int, repeats: int = BARE_FFT_REPEATS,
-                     work: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> float:
-    """Smallest wall time of ``repeats`` pairs (3 rfftn + 3 irfftn of a (3, *grid) array) with these workers.
-
-    The FFTs a solve cannot avoid, timed the way the solve calls them (``rfftn_into``,
-    ``irfftn_into``), on ``work`` (``transform_buffers``; new ones if None); measured once per grid
-    and worker count in a process.
-    """
-    key = (tuple(grid), int(workers))
-    if key not in _BARE_FFT_SECONDS:
-        x, xh, u = work if work is not None else transform_buffers(key[0])
-        x[...] = 1.0  # written, as a spread writes it (an untouched mapping reads as one zero page)
-        best = np.inf
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            rfftn_into(x, xh, workers)
-            irfftn_into(xh, u, workers)
-            best = min(best, time.perf_counter() - t0)
-        _BARE_FFT_SECONDS[key] = best
-    return _BARE_FFT_SECONDS[key]
-
-
-_HEAP_KEPT: bool | None = None
-#: glibc mallopt parameters: M_TRIM_THRESHOLD, M_MMAP_THRESHOLD.
-_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
-
-
-def keep_large_arrays_on_the_heap() -> bool:
-    """Ask glibc to serve large arrays from its heap and keep freed memory there (once per process).
-
-    Every solve's transforms are new 25-50 MB arrays; glibc maps each above 32 MB afresh and
-    returns it on free, so each solve page-faults its way through them again.  Kept on the heap
-    they are reused: a 128^3 solve of 4000 spheres went from 0.23 to 0.18 s (mean of 8, 2 workers)
-    and the bare FFTs from 0.09-0.14 to 0.064-0.070 s.  The process keeps the memory it peaked
-    at.  Returns False where there is no glibc.
-    """
-    global _HEAP_KEPT
-    if _HEAP_KEPT is None:
-        try:
-            libc = ctypes.CDLL("libc.so.6")
-            _HEAP_KEPT = bool(libc.mallopt(_M_MMAP_THRESHOLD, 1 << 30) and libc.mallopt(_M_TRIM_THRESHOLD, 1 << 30))
-        except (OSError, AttributeError):
-            _HEAP_KEPT = False
-    return _HEAP_KEPT
 
 
 _WARM = False
@@ -266,12 +254,13 @@ class SpectralBackend:
         adaptive_truncation: a solve asked for a relative accuracy ``rtol`` (the rigidity
             iteration's inexact products) cuts the envelopes at the smallest truncation that
             meets it (``truncation_for``); False: every solve at ``truncation``.
-        adaptive_precision: such a solve transforms in single precision from
-            ``SINGLE_PRECISION_RTOL`` (spreading and filtering still sum in double); False:
-            every solve in double.
+        adaptive_precision: such a solve runs in single precision where rtol allows its
+            round-off (:meth:`plan`); False: every solve in double.
 
     The grid, wavenumbers and buffers are built once, the stencils once per configuration;
-    each :meth:`solve` spreads, transforms, projects, transforms back and filters.
+    each :meth:`solve` spreads, transforms, projects, transforms back and filters.  Attribute
+    ``fused``: single-precision solves do their z transforms in the compiled kernels' tiles
+    (AVX2, nz a power of two from 16; set it False to compare).
     """
 
     def __init__(
@@ -321,8 +310,10 @@ class SpectralBackend:
         self._force_grid, self._u_hat, self._u = transform_buffers(self.grid)
         self._single: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # allocated when first used
         self._k32: tuple | None = None
-        self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # the last solve's three arrays
-        self.precision_solves = {"double": 0, "single": 0}
+        self._last: _LastSolve | None = None
+        #: single-precision solves transform along z in the compiled kernels' tiles
+        self.fused = self.native and spectral_native.fused_supported(self.grid[2])
+        self.precision_solves = {p: 0 for p in PRECISION_ERROR}
         self._stencils: Stencils | None = None
         self.solves = 0
         self.stencil_builds = 0
@@ -352,25 +343,23 @@ class SpectralBackend:
         """Disturbance moments V (N,3), Omega (N,3), E (N,3,3) of the flow forced by F (N,3), G (N,3,3).
 
         The FFT solve is exact to round-off; what an accuracy ``rtol`` (relative, of the moments)
-        buys is a smaller truncation of the envelopes (``truncation_for``) and single-precision
-        transforms (``SINGLE_PRECISION_RTOL``), each where this backend is adaptive in it.
+        buys is single precision and a smaller truncation of the envelopes (:meth:`plan`), each
+        where this backend is adaptive in it.
         """
         t0 = time.perf_counter()
         numba.set_num_threads(self.threads)
         built = self._stencils
         st = self.stencils_for(positions, radii)
         rebuilt = st is not built
-        single = self.adaptive_precision and rtol is not None and rtol >= SINGLE_PRECISION_RTOL
-        # the truncation gets what the single precision leaves of the accuracy asked
-        budget = None if rtol is None else rtol - (SINGLE_PRECISION_ERROR if single else 0.0)
-        level = truncation_for(budget, self.truncation) if self.adaptive_truncation else self.truncation
+        precision, level = self.plan(rtol)
+        single = precision != "double"
         if level < self.truncation:
             rebuilt = rebuilt or level not in st.levels
             st = st.at(level)
         key = f"{level:g}"
         self.truncation_solves[key] = self.truncation_solves.get(key, 0) + 1
         grid, fh, u = self._work_arrays(single)
-        self.precision_solves["single" if single else "double"] += 1
+        self.precision_solves[precision] += 1
         t1 = time.perf_counter()
         n = st.n
         use_f, use_g = force is not None, dipole is not None
@@ -379,18 +368,32 @@ class SpectralBackend:
         if use_g:
             g = np.asarray(dipole, dtype=float).reshape(n, 3, 3)[st.order]
             gs = np.ascontiguousarray(-g / st.env.sigma_dipole[:, None, None] ** 2)
+        # fused: the z transforms run in the tiles (spectral_native.spread_spectra, filter_spectra)
+        fused, sums = single and self.fused, precision == "single_sums"
         t2 = time.perf_counter()
-        self.spread_to_grid(st, f_arr, gs, use_f, use_g, out=grid)
+        if fused:
+            spectral_native.spread_spectra(st, f_arr, gs, use_f, use_g, fh, self.threads, self._scratch)
+        else:
+            self.spread_to_grid(st, f_arr, gs, use_f, use_g, out=grid)
         t3 = time.perf_counter()
-        rfftn_into(grid, fh, self.workers)
+        if fused:
+            xy_into(fh, fh, True, self.workers)
+        else:
+            rfftn_into(grid, fh, self.workers)
         t4 = time.perf_counter()
         kx, ky, kz, inv_k2, inv_mu = self._wavenumbers(single)
         spectral_kernels.project(fh, kx, ky, kz, inv_k2, inv_mu)
         t5 = time.perf_counter()
-        irfftn_into(fh, u, self.workers)
-        self._last = (grid, fh, u)
+        if fused:
+            xy_into(fh, fh, False, self.workers)  # fh: the z spectra of u
+        else:
+            irfftn_into(fh, u, self.workers)
+        self._last = _LastSolve(None if fused else grid, fh, None if fused else u, fused, (st, f_arr, gs, use_f, use_g))
         t6 = time.perf_counter()
-        moments = self.filter_grid(u, st, want_strain)
+        if fused:
+            moments = self.filter_spectra(fh, st, want_strain, float_sums=sums)
+        else:
+            moments = self.filter_grid(u, st, want_strain, float_sums=sums)
         t7 = time.perf_counter()
         moments = _unpermute(moments, st.inverse)
         t8 = time.perf_counter()
@@ -403,12 +406,17 @@ class SpectralBackend:
         log.debug("spectral solve %d: %d particles, %s", self.solves, n, self.timings)
         return moments
 
+    def plan(self, rtol: float | None) -> tuple[str, float]:
+        """The precision and truncation of a solve asked for a relative accuracy rtol (``plan_solve``)."""
+        return plan_solve(rtol, self.truncation, self.adaptive_truncation, self.adaptive_precision, self.native)
+
     def report(self) -> dict:
         """Solver description for results.json, with the cost of a solve against the bare FFTs.
 
         ``mean_timings_s`` are the phases averaged over this backend's solves (the stencils
-        phase counts only the solves that rebuilt them); ``bare_fft_s`` the 3 forward + 3
-        inverse FFTs alone, timed at construction; ``solve_over_bare_fft`` their ratio.
+        phase counts only the solves that rebuilt them; a fused solve's z transforms are in its
+        spread and filter phases); ``bare_fft_s`` the 3 forward + 3 inverse FFTs alone, timed at
+        construction; ``solve_over_bare_fft`` their ratio.
         ``solve_over_own_fft`` is the mean solve over the mean of its own FFT phases (the same
         six transforms, timed inside the same solves): on a machine whose speed drifts between
         the construction and the solves it is the steadier measure of what the solve adds.
@@ -428,6 +436,7 @@ class SpectralBackend:
             "adaptive_precision": self.adaptive_precision,
             "truncation_solves": dict(self.truncation_solves),
             "precision_solves": dict(self.precision_solves),
+            "fused_z_transforms": self.fused,
             "workers": self.workers,
             "kernels": "native" if self.native else "numba",
             "solves": self.solves,
@@ -441,45 +450,41 @@ class SpectralBackend:
 
     def warnings(self, positions: np.ndarray, radii: np.ndarray) -> list[str]:
         """Resolution and box-size warnings for particles of these radii (positions unused: uniform grid)."""
-        radii = np.atleast_1d(np.asarray(radii, dtype=float))
-        out: list[str] = []
-        if radii.size == 0:
-            return out
-        h = float(self.spacing.max())
-        a_min = float(radii.min())
-        for name, sig in (("sigma", float(forcing.monopole_sigma(a_min))), ("sigma'", float(forcing.dipole_sigma(a_min)))):
-            ratio = sig / h
-            if ratio < MIN_POINTS_PER_SIGMA:
-                need = np.ceil(self.size * THESIS_POINTS_PER_SIGMA / sig).astype(int)
-                out.append(
-                    f"grid under-resolves the envelope {name} = {sig:.4g} of radius {a_min:.4g}: "
-                    f"{name}/dx = {ratio:.2f} < {MIN_POINTS_PER_SIGMA}; relative errors ~ "
-                    f"exp(-pi^2 ({name}/dx)^2) = {np.exp(-(np.pi * ratio) ** 2):.1e}. Need at least "
-                    f"{MIN_POINTS_PER_SIGMA} point per {name} ({THESIS_POINTS_PER_SIGMA} as in the thesis: "
-                    f"grid >= {need.tolist()})"
-                )
-        cut = self.truncation * float(forcing.monopole_sigma(radii.max()))
-        if cut > 0.5 * float(self.size.min()):
-            out.append(
-                f"envelope cutoff {cut:.4g} ({self.truncation} sigma of radius {radii.max():.4g}) exceeds half the "
-                f"smallest box length {0.5 * self.size.min():.4g}: the envelope is cut at the minimum image"
-            )
-        return out
+        return resolution_warnings(self.size, float(self.spacing.max()), self.truncation, radii)
 
     # -- fields ------------------------------------------------------------------------------
 
     @property
     def force_density(self) -> np.ndarray:
         """(3, nx, ny, nz) force density of the last spreading (eq 2-9), a view of the work grid
-        (float32 after a single-precision solve)."""
-        return self._force_grid if self._last is None else self._last[0]
+        (float32 after a single-precision solve; spread again after a fused one, which kept only
+        its z transform)."""
+        last = self._last
+        if last is None:
+            return self._force_grid
+        if last.force is None:
+            last.force = self.spread_to_grid(*last.spread, out=self._work_arrays(True)[0])
+        return last.force
 
     def velocity_field(self) -> np.ndarray:
         """Disturbance velocity of the last solve on the grid, shape (3, nx, ny, nz), float64: the work
         array, overwritten by the next solve (copy it to keep it)."""
-        if self._last is None:
+        last = self._last
+        if last is None:
             raise RuntimeError("no solve yet")
-        return np.asarray(self._last[2], dtype=np.float64)
+        if last.velocity is None:  # a fused solve: the z spectra are unnormalised in x, y and z
+            last.velocity = z_irfft_into(last.spectrum, self._work_arrays(True)[2], 1.0 / np.prod(self.grid),
+                                         self.workers)
+        return np.asarray(last.velocity, dtype=np.float64)
+
+    def _velocity_spectrum(self) -> np.ndarray:
+        """u_hat (3,nx,ny,nz//2+1) of the last solve, unnormalised (a fused solve's transformed again in x, y)."""
+        last = self._last
+        if not last.xy_inverted:
+            return last.spectrum
+        uh = xy_into(last.spectrum, np.empty_like(last.spectrum), True, self.workers)
+        uh /= self.grid[0] * self.grid[1]
+        return uh
 
     def _wavenumbers(self, single: bool) -> tuple:
         """kx, ky, kz, 1/k^2 and 1/mu of the projection, in float32 for a single-precision solve
@@ -515,16 +520,7 @@ class SpectralBackend:
         """
         if self._last is None:
             raise RuntimeError("no solve yet")
-        pts = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 3))
-        nz = self.grid[2]
-        weight_z = np.full(self._kz.size, 2.0)
-        weight_z[0] = 1.0
-        if nz % 2 == 0:
-            weight_z[-1] = 1.0
-        out = np.empty_like(pts)
-        spectral_kernels.trig_interpolate(np.asarray(self._last[1], dtype=np.complex128), self._kx, self._ky, self._kz, weight_z.astype(complex), pts,
-                                          1.0 / np.prod(self.grid), out)
-        return out
+        return trig_sample(self._velocity_spectrum(), (self._kx, self._ky, self._kz), self.grid[2], points)
 
     # -- building blocks (public for tests and benchmarks) -------------------------------------
 
@@ -545,7 +541,8 @@ class SpectralBackend:
 
         force (N,3) and gs (N,3,3) = -G / sigma'^2 in the stencils' order.  The grid's tiles
         run in parallel on this backend's threads; the result does not depend on their number.
-        The sums are double either way; a float32 grid receives them rounded.
+        The compiled kernels sum in the grid's precision; the numba kernels sum in double and
+        round onto a float32 grid.
         """
         out = self._force_grid if out is None else out
         if st.n == 0 or not (use_f or use_g):
@@ -560,23 +557,70 @@ class SpectralBackend:
                 np.copyto(out, self._force_grid, casting="same_kind")
         return out
 
-    def filter_grid(self, u: np.ndarray, st: Stencils, want_strain: bool = True) -> Moments:
+    def filter_grid(self, u: np.ndarray, st: Stencils, want_strain: bool = True, float_sums: bool = False) -> Moments:
         """Moments V, Omega, E of a grid velocity u (3,nx,ny,nz) at the stencils' particles (their order).
 
-        The compiled kernels read float32 grids as they are; everything else is read as float64.
+        The compiled kernels read float32 grids as they are, and with float_sums sum their rows in
+        float; everything else is read as float64 and summed in double.
         """
         vel = np.zeros((st.n, 3))
         amom = np.zeros((st.n, 3, 3))
         weight = float(np.prod(self.spacing))
         u = np.ascontiguousarray(u, dtype=np.float32 if self.native and u.dtype == np.float32 else np.float64)
         if st.n and self.native:
-            spectral_native.filter(st, u, weight, vel, amom, self.threads, self._scratch)
+            spectral_native.filter(st, u, weight, vel, amom, self.threads, self._scratch,
+                                   float_sums=float_sums and u.dtype == np.float32)
         elif st.n:
             spectral_kernels.filter(st.tile_start, st.tile_particles, st.tile_shape, st.particle_start,
                                     st.particle_entries, st.span, st.disp, st.mono, st.dip, st.dipz, st.index,
                                     st.rows, st.norm_m, st.norm_d, weight, u, vel, amom)
-        omega, strain = velocity_gradient_moments_to(amom / st.env.sigma_dipole[:, None, None] ** 2)
-        return Moments(vel, omega, strain if want_strain else None)
+        return _moments(vel, amom, st, want_strain)
+
+    def filter_spectra(self, uh: np.ndarray, st: Stencils, want_strain: bool = True,
+                       float_sums: bool = False) -> Moments:
+        """``filter_grid`` of the velocity whose z spectra, unnormalised in x, y and z, are uh
+        (3,nx,ny,nz//2+1) complex64: the compiled kernels transform each tile's columns back."""
+        vel, amom = np.zeros((st.n, 3)), np.zeros((st.n, 3, 3))
+        if st.n:
+            weight = float(np.prod(self.spacing) / np.prod(self.grid))
+            spectral_native.filter_spectra(st, uh, weight, vel, amom, self.threads, self._scratch, float_sums)
+        return _moments(vel, amom, st, want_strain)
+
+
+@dataclass
+class _LastSolve:
+    """What the last solve leaves the field accessors, views of the work arrays (None: not made).
+
+    force: the force density on the grid; spectrum: u_hat, or with xy_inverted its inverse in x
+    and y (the z spectra a fused filter reads); velocity: u on the grid; spread: the stencils and
+    arguments of the spreading, to spread again.
+    """
+
+    force: np.ndarray | None
+    spectrum: np.ndarray
+    velocity: np.ndarray | None
+    xy_inverted: bool
+    spread: tuple
+
+
+def _moments(vel: np.ndarray, amom: np.ndarray, st: Stencils, want_strain: bool) -> Moments:
+    """V, Omega, E from the filtered V (N,3) and A (N,3,3) (the dipole moment over sigma'^2)."""
+    omega, strain = velocity_gradient_moments_to(amom / st.env.sigma_dipole[:, None, None] ** 2)
+    return Moments(vel, omega, strain if want_strain else None)
+
+
+def trig_sample(uh: np.ndarray, k: tuple[np.ndarray, np.ndarray, np.ndarray], nz: int, points: ArrayLike) -> np.ndarray:
+    """(M,3) the field of unnormalised rfft coefficients uh (3,nx,ny,nz//2+1) at points (M,3), k the
+    wavenumbers kx (nx,), ky (ny,), kz (nz//2+1,): its trigonometric interpolant."""
+    pts = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 3))
+    weight_z = np.full(k[2].size, 2.0)  # a half-spectrum mode stands for its conjugate pair ...
+    weight_z[0] = 1.0  # ... but k_z = 0 and the Nyquist mode stand for themselves
+    if nz % 2 == 0:
+        weight_z[-1] = 1.0
+    out = np.empty_like(pts)
+    spectral_kernels.trig_interpolate(np.asarray(uh, dtype=np.complex128), *k, weight_z.astype(complex), pts,
+                                      1.0 / (uh.shape[1] * uh.shape[2] * nz), out)
+    return out
 
 
 def _unpermute(m: Moments, inverse: np.ndarray) -> Moments:

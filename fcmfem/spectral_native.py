@@ -32,9 +32,13 @@ from .spectral_stencils import Stencils
 log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).resolve().parent / "native" / "spectral_simd.c"
+#: The headers the source includes (part of the cache key).
+HEADERS = (SOURCE.parent / "column_fft.h",)
 FLAGS = ("-O3", "-march=native", "-fopenmp", "-shared", "-fPIC", "-std=c11")
+#: Libraries, after the source on the command line.
+LIBS = ("-lm",)
 #: The interface version the source declares (``fcm_native_version``).
-VERSION = 8
+VERSION = 10
 
 _P = ctypes.c_void_p
 _I = ctypes.c_int64
@@ -44,7 +48,7 @@ _I = ctypes.c_int64
 _ARRAYS = {"tile_start": (np.int64,), "tile_particles": (np.int64,), "start": (np.int64,), "count": (np.int64,),
            "index": (np.int64,), "disp": (np.float64,), "mono": (np.float64,), "dip": (np.float64,),
            "dipz": (np.float64,), "norm_m": (np.float64,), "norm_d": (np.float64,), "rows": (np.uint8, np.int16),
-           "span": (np.int64,)}
+           "span": (np.int64,), "zprof32": (np.float32,)}
 
 
 class _Stencil(ctypes.Structure):
@@ -79,7 +83,8 @@ def _cpu_key() -> str:
 def library_path(compiler: str) -> Path:
     """Cache path of the library built from this source with these flags on this CPU."""
     key = hashlib.sha256()
-    for part in (SOURCE.read_bytes(), " ".join((compiler,) + FLAGS).encode(), _cpu_key().encode()):
+    for part in (SOURCE.read_bytes(), *(h.read_bytes() for h in HEADERS), " ".join((compiler,) + FLAGS + LIBS).encode(),
+                 _cpu_key().encode()):
         key.update(part)
     return cache_dir() / f"spectral_simd-{key.hexdigest()[:16]}.so"
 
@@ -97,7 +102,7 @@ def build(compiler: str | None = None) -> Path:
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=path.parent)
     os.close(fd)
     try:
-        proc = subprocess.run([cc, *FLAGS, str(SOURCE), "-o", tmp], capture_output=True, text=True)
+        proc = subprocess.run([cc, *FLAGS, str(SOURCE), "-o", tmp, *LIBS], capture_output=True, text=True)
         if proc.returncode != 0:
             raise RuntimeError(f"{cc} failed on {SOURCE.name}: {proc.stderr.strip()[:2000]}")
         os.replace(tmp, path)
@@ -115,10 +120,15 @@ def _load() -> ctypes.CDLL:
     sp = ctypes.POINTER(_Stencil)
     lib.fcm_scratch_doubles.argtypes = [sp]
     lib.fcm_scratch_doubles.restype = _I
-    lib.fcm_spread.argtypes = [sp, _P, _P, ctypes.c_int, ctypes.c_int, _P, ctypes.c_int, _P, _P, ctypes.c_int]
-    lib.fcm_spread.restype = None
-    lib.fcm_filter.argtypes = [sp, _P, _P, ctypes.c_double, _P, ctypes.c_int, _P, _P, _P, _P, _P, ctypes.c_int]
-    lib.fcm_filter.restype = None
+    c_int = ctypes.c_int
+    lib.fcm_spread.argtypes = [sp, _P, _P, c_int, c_int, _P, c_int, c_int, _P, _P, c_int]
+    lib.fcm_spread.restype = c_int
+    lib.fcm_filter.argtypes = [sp, _P, _P, ctypes.c_double, _P, c_int, c_int, c_int, _P, _P, _P, _P, _P, c_int]
+    lib.fcm_filter.restype = c_int
+    lib.fcm_fused_supported.argtypes = [_I]
+    lib.fcm_fused_supported.restype = c_int
+    lib.fcm_column_fft.argtypes = [_I, _I, _P, _P, c_int, c_int]
+    lib.fcm_column_fft.restype = c_int
     return lib
 
 
@@ -181,12 +191,55 @@ class Scratch:
 
 def spread(st: Stencils, force: np.ndarray, gs: np.ndarray, use_f: bool, use_g: bool, f: np.ndarray,
            threads: int, scratch: Scratch) -> None:
-    """f (3,nx,ny,nz), float64 or float32 = eq 2-9 from force (N,3) and gs (N,3,3) = -G/sigma'^2 in kernel order."""
+    """f (3,nx,ny,nz), float64 or float32 = eq 2-9 from force (N,3) and gs (N,3,3) = -G/sigma'^2 in kernel order,
+    summed in the grid's precision."""
+    _spread(st, force, gs, use_f, use_g, f, f.shape[1:], _grid_is_f32(f), False, threads, scratch)
+
+
+def fused_supported(nz: int) -> bool:
+    """Whether the kernels fuse the z transforms of single-precision solves on grids of nz points along z."""
+    lib = library()
+    return lib is not None and bool(lib.fcm_fused_supported(int(nz)))
+
+
+def spread_spectra(st: Stencils, force: np.ndarray, gs: np.ndarray, use_f: bool, use_g: bool, fh: np.ndarray,
+                   threads: int, scratch: Scratch) -> None:
+    """fh (3,nx,ny,nz/2+1) complex64 = the real FFT along z of the force density ``spread`` makes in float32.
+
+    The z transforms run in the tiles (``native/column_fft.h``), unnormalised as ``scipy.fft.rfft``'s.
+    """
+    nz = 2 * (fh.shape[3] - 1)
+    _check_spectra(fh, nz)
+    _spread(st, force, gs, use_f, use_g, fh, fh.shape[1:3] + (nz,), 1, True, threads, scratch)
+
+
+def _spread(st, force, gs, use_f, use_g, f, grid, f32, fused, threads, scratch) -> None:
     force, gs = np.ascontiguousarray(force, dtype=float), np.ascontiguousarray(gs, dtype=float)
-    s = stencil_struct(st, f.shape[1:])
+    s = stencil_struct(st, tuple(grid))
     buf, lists = scratch.get(s, threads)
-    library().fcm_spread(ctypes.byref(s), _ptr(force), _ptr(gs), int(use_f), int(use_g), _ptr(f), _grid_is_f32(f),
-                         _ptr(buf), _ptr(lists), int(threads))
+    if not library().fcm_spread(ctypes.byref(s), _ptr(force), _ptr(gs), int(use_f), int(use_g), _ptr(f), f32,
+                                int(fused), _ptr(buf), _ptr(lists), int(threads)):
+        raise MemoryError("the fused z transforms could not allocate their scratch")
+
+
+def _check_spectra(a: np.ndarray, nz: int) -> None:
+    if not a.flags.c_contiguous or a.dtype != np.complex64 or a.ndim != 4 or a.shape[0] != 3:
+        raise ValueError("z spectra must be C-contiguous complex64 (3, nx, ny, nz/2+1)")
+    if not fused_supported(nz):
+        raise ValueError(f"the fused z transforms do not take nz = {nz} (powers of two from 16, AVX2)")
+
+
+def column_fft(x: np.ndarray, xh: np.ndarray, inverse: bool = False, threads: int = 1) -> None:
+    """xh (C, n/2+1) complex64 = the real FFTs of the rows of x (C, n) float32 (inverse: x = the
+    unnormalised inverse of xh): the fused solve's z transforms on their own."""
+    n = x.shape[-1]
+    if x.dtype != np.float32 or xh.dtype != np.complex64 or not (x.flags.c_contiguous and xh.flags.c_contiguous):
+        raise ValueError("column_fft takes C-contiguous float32 columns and complex64 spectra")
+    if xh.shape != x.shape[:-1] + (n // 2 + 1,):
+        raise ValueError(f"spectra of shape {xh.shape} do not match columns of shape {x.shape}")
+    if not fused_supported(n) or not library().fcm_column_fft(x.size // n, n, _ptr(x), _ptr(xh), int(inverse),
+                                                             int(threads)):
+        raise ValueError(f"the column transforms do not take n = {n} here (powers of two from 16, AVX2)")
 
 
 def _grid_is_f32(a: np.ndarray) -> int:
@@ -197,14 +250,33 @@ def _grid_is_f32(a: np.ndarray) -> int:
 
 
 def filter(st: Stencils, u: np.ndarray, weight: float, vel: np.ndarray, amom: np.ndarray, threads: int,
-           scratch: Scratch) -> None:
+           scratch: Scratch, float_sums: bool = False) -> None:
     """vel (N,3) = V, amom (N,3,3) = A of ``spectral_kernels.filter`` for the grid velocity u (3,nx,ny,nz),
-    float64 or float32 (summed in double either way)."""
-    s = stencil_struct(st, u.shape[1:])
+    float64 or float32, summed in double; with float_sums (a float32 grid) each window slab's rows
+    are summed in float (``spectral.FLOAT_SUMS_ERROR``)."""
+    f32 = _grid_is_f32(u)
+    if float_sums and not f32:
+        raise ValueError("float sums are for float32 grids")
+    _filter(st, u, u.shape[1:], f32, bool(float_sums), False, weight, vel, amom, threads, scratch)
+
+
+def filter_spectra(st: Stencils, uh: np.ndarray, weight: float, vel: np.ndarray, amom: np.ndarray, threads: int,
+                   scratch: Scratch, float_sums: bool = False) -> None:
+    """``filter`` of the float32 velocity whose real FFT along z is uh (3,nx,ny,nz/2+1) complex64: the
+    inverse z transforms run in the tiles, unnormalised (weight takes the 1/nz)."""
+    nz = 2 * (uh.shape[3] - 1)
+    _check_spectra(uh, nz)
+    _filter(st, uh, uh.shape[1:3] + (nz,), 1, bool(float_sums), True, weight, vel, amom, threads, scratch)
+
+
+def _filter(st, u, grid, f32, float_sums, fused, weight, vel, amom, threads, scratch) -> None:
+    s = stencil_struct(st, tuple(grid))
     buf, lists = scratch.get(s, threads)
     part = np.empty((st.tile_particles.size, 12))
-    library().fcm_filter(ctypes.byref(s), _ptr(st.particle_start), _ptr(st.particle_entries), float(weight), _ptr(u),
-                         _grid_is_f32(u), _ptr(part), _ptr(vel), _ptr(amom), _ptr(buf), _ptr(lists), int(threads))
+    if not library().fcm_filter(ctypes.byref(s), _ptr(st.particle_start), _ptr(st.particle_entries), float(weight),
+                                _ptr(u), f32, int(float_sums), int(fused), _ptr(part), _ptr(vel), _ptr(amom),
+                                _ptr(buf), _ptr(lists), int(threads)):
+        raise MemoryError("the fused z transforms could not allocate their scratch")
 
 
 if __name__ == "__main__":

@@ -30,6 +30,12 @@ MORTON_CELL_POINTS = 4
 TILE_BYTES = 1 << 20
 #: The most columns a tile has along x and along y.
 MAX_TILE_COLUMNS = 16
+#: A level cut at n monopole sigmas (``Stencils.at``) cuts the dipole terms at this many times n
+#: dipole sigmas (0.93 n sigma, where the dipole terms of the monopole's ball reach 1.24 n sigma'):
+#: on two scenes of 60 and 500 spheres at sigma = 1.5 dx, with and without forces, the largest
+#: error over V, Omega, E at every level from 4 to 6 was that of the whole ball to 2 digits; at
+#: 1.0 it was 2-4x the level's bound, at 1.1 up to 0.94 of it.
+LEVEL_DIPOLE_RATIO = 1.15
 
 
 def row_dtype(width: int) -> type:
@@ -59,6 +65,8 @@ class Stencils:
         start, count: (N,3) first unwrapped index and length of each axis window.
         disp, mono, dip: (3,N,M) displacements and 1D factors of widths sigma and sigma'.
         dipz: (N,M) dip * disp along z; index: (3,N,M) wrapped grid indices.
+        zprof32: (3,N,M) float32 copies of the z profiles mono[2], dip[2] and dipz, which the
+            compiled single-precision kernels read.
         rows: (N,M,M,4) z ranges of each row in the cutoff and the dipole ball (``ROW_*``).
         span: (N,2,2) window positions [lo, hi) along x (0) and y (1) that the kernels visit:
             the whole window here, the rows of a smaller ball in :meth:`at`'s stencils.
@@ -82,6 +90,7 @@ class Stencils:
     mono: np.ndarray
     dip: np.ndarray
     dipz: np.ndarray
+    zprof32: np.ndarray
     index: np.ndarray
     rows: np.ndarray
     norm_m: np.ndarray
@@ -109,18 +118,27 @@ class Stencils:
         """These stencils cut at a smaller ball, ``truncation`` monopole sigmas (itself if not smaller).
 
         The windows, factors and tile lists are shared; only the row table and the visited
-        spans are new, built once per truncation and configuration (a few ms at 4000 spheres).
-        The dipole ball is the smaller of the new ball and this one's.  Solving with them is
-        the same as solving with stencils built at that truncation (tests/test_spectral_levels.py).
+        spans are new (a few ms at 4000 spheres), kept until another level is asked for: the
+        last level is cached, and a level built again is the same.
+        The dipole ball is the smallest of ``LEVEL_DIPOLE_RATIO * truncation`` dipole sigmas, the
+        new ball and this one's.  Solving with them is the same as solving with stencils built at
+        that truncation and dipole truncation (tests/test_spectral_levels.py).
         """
         if truncation >= self.truncation:
             return self
         key = float(truncation)
         if key not in self.levels:
             cut = key * self.env.sigma
-            cut_d = np.minimum(cut, self.dipole_cutoff)
-            rows = np.zeros_like(self.rows)
-            span = np.zeros_like(self.span)
+            cut_d = np.minimum(np.minimum(cut, self.dipole_cutoff), LEVEL_DIPOLE_RATIO * key * self.env.sigma_dipole)
+            # one level at a time, in the previous level's arrays: an inexact iteration relaxes its
+            # products monotonically, so it does not come back to a level, and a first touch of a
+            # new table's pages costs more here than building it (4 tables: 25 MB at 4000 spheres)
+            old = self.levels.popitem()[1] if self.levels else None
+            rows = np.zeros_like(self.rows) if old is None else old.rows
+            span = np.zeros_like(self.span) if old is None else old.span
+            if old is not None:
+                rows.fill(0)
+                span.fill(0)
             if self.n:
                 spectral_kernels.level_rows(self.pos, self.disp, self.start, self.count, cut, cut_d, self.hz, rows,
                                             span)
@@ -199,7 +217,8 @@ def build_stencils(
     return Stencils(
         positions=positions, radii=radii, order=order, inverse=inverse, pos=pos, env=env,
         dipole_cutoff=np.asarray(cut_d), start=start, count=count, disp=disp, mono=mono, dip=dip, dipz=dipz,
-        index=index, rows=rows, norm_m=(2.0 * np.pi * env.sigma**2) ** -1.5,
+        zprof32=np.stack([mono[2], dip[2], dipz]).astype(np.float32), index=index, rows=rows,
+        norm_m=(2.0 * np.pi * env.sigma**2) ** -1.5,
         norm_d=(2.0 * np.pi * env.sigma_dipole**2) ** -1.5, tile_shape=tiles, tile_start=tile_start,
         tile_particles=tile_particles, particle_start=particle_start, particle_entries=particle_entries,
         span=span, truncation=float(truncation), hz=h[2],

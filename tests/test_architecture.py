@@ -19,7 +19,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "fcmfem"
 LAYERS: list[list[str]] = [
     ["defaults", "output", "theory", "trajectory", "restitution"],     # closed forms, file output
     ["particulate_viscosity"],                                         # closed forms built on theory
-    ["cells", "spectral_kernels"],                                     # numba kernels on plain arrays
+    ["cells", "spectral_kernels", "spectral_fft"],                     # numba kernels; the spectral transforms
     ["domains", "vessels", "dps_kernels", "dps_lists", "encounters", "dps_species"],  # boxes, shapes, DPS kernels
     ["particles"],
     ["placement"],

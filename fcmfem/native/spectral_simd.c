@@ -38,10 +38,12 @@
 #include <immintrin.h>
 #endif
 
+#include "column_fft.h"
+
 typedef int64_t i64;
 
 /* Version of this file's interface; the Python loader checks it. */
-int fcm_native_version(void) { return 8; }
+int fcm_native_version(void) { return 10; }
 
 /* Read-only inputs shared by spread and filter; all arrays C-contiguous, particles in kernel order. */
 typedef struct {
@@ -61,6 +63,7 @@ typedef struct {
     const double *norm_d;    /* (N,) */
     const void *rows;        /* (N,m,m,4) z ranges of each row (ROW_*), uint8 or int16 */
     const i64 *span;         /* (N,2,2) window positions [lo, hi) along x and y holding rows */
+    const float *zprof32;    /* (3,N,m) mono[2], dip[2], dipz in float, for the single-precision kernels */
     i64 row_bytes;           /* 1 (uint8) or 2 (int16) */
 } Stencil;
 
@@ -75,14 +78,16 @@ static void tile_bounds(const Stencil *s, i64 t, i64 *x0, i64 *x1, i64 *y0, i64 
     *y1 = *y0 + s->ty < s->ny ? *y0 + s->ty : s->ny;
 }
 
-/* Points of a buffer column: nz plus m ghosts on each side, rounded up to whole 4-point blocks
- * so that every column starts on a 32-byte boundary (grid z = buffer z - m). */
-static inline i64 column_length(const Stencil *s) { return (s->nz + 2 * s->m + 3) & ~(i64)3; }
-
-/* Buffer column of grid column (i, j) of a tile. */
-static inline double *column(double *buf, i64 i, i64 j, i64 x0, i64 y0, i64 ty, i64 nzb) {
-    return buf + ((i - x0) * ty + (j - y0)) * nzb;
+/* Points of a buffer column of doubles or (f32) floats: nz plus m ghosts on each side, rounded up
+ * to whole 32-byte blocks (4 doubles, 8 floats) so that every column starts on a 32-byte boundary
+ * (grid z = buffer z - m). */
+static inline i64 column_length(const Stencil *s, int f32) {
+    i64 b = f32 ? 7 : 3;
+    return (s->nz + 2 * s->m + b) & ~b;
 }
+
+/* Offset in a tile buffer of grid column (i, j) of the tile at (x0, y0). */
+static inline i64 column_at(i64 i, i64 j, i64 x0, i64 y0, i64 ty, i64 nzb) { return ((i - x0) * ty + (j - y0)) * nzb; }
 
 enum { ROW_K0 = 0, ROW_K1 = 1, ROW_D0 = 2, ROW_D1 = 3 };
 
@@ -173,9 +178,9 @@ typedef __m256d acc_t;
 typedef double acc_t;
 #endif
 
-static inline void filter_row(const double *restrict base, i64 zoff, i64 stride, const double *ezm, const double *ezd,
-                              const double *ezz, i64 k0, i64 k1, i64 d0, i64 d1, double gm, double gx, double gy,
-                              double gd, acc_t *acc) {
+static inline __attribute__((always_inline)) void filter_row(
+    const double *restrict base, i64 zoff, i64 stride, const double *ezm, const double *ezd, const double *ezz, i64 k0,
+    i64 k1, i64 d0, i64 d1, double gm, double gx, double gy, double gd, acc_t *acc, const int dip) {
     i64 lo = k0 < d0 ? k0 : d0, hi = k1 > d1 ? k1 : d1;
     if (hi <= lo) return;
 #ifdef __AVX2__
@@ -195,15 +200,18 @@ static inline void filter_row(const double *restrict base, i64 zoff, i64 stride,
         __m256i in_d = _mm256_castpd_si256(_mm256_and_pd(_mm256_cmp_pd(pos, lo_d, _CMP_GE_OQ),
                                                          _mm256_cmp_pd(pos, hi_d, _CMP_LT_OQ)));
         __m256d e = _mm256_maskload_pd(ezm + t, in_m);
-        __m256d v = _mm256_maskload_pd(ezd + t, in_d), w = _mm256_maskload_pd(ezz + t, in_d);
         m0 = _mm256_fmadd_pd(u0, e, m0); m1 = _mm256_fmadd_pd(u1, e, m1); m2 = _mm256_fmadd_pd(u2, e, m2);
-        s0 = _mm256_fmadd_pd(u0, v, s0); s1 = _mm256_fmadd_pd(u1, v, s1); s2 = _mm256_fmadd_pd(u2, v, s2);
-        z0 = _mm256_fmadd_pd(u0, w, z0); z1 = _mm256_fmadd_pd(u1, w, z1); z2 = _mm256_fmadd_pd(u2, w, z2);
+        if (dip) {
+            __m256d v = _mm256_maskload_pd(ezd + t, in_d), w = _mm256_maskload_pd(ezz + t, in_d);
+            s0 = _mm256_fmadd_pd(u0, v, s0); s1 = _mm256_fmadd_pd(u1, v, s1); s2 = _mm256_fmadd_pd(u2, v, s2);
+            z0 = _mm256_fmadd_pd(u0, w, z0); z1 = _mm256_fmadd_pd(u1, w, z1); z2 = _mm256_fmadd_pd(u2, w, z2);
+        }
     }
     __m256d wm = _mm256_set1_pd(gm), wx = _mm256_set1_pd(gx), wy = _mm256_set1_pd(gy), wd = _mm256_set1_pd(gd);
     __m256d ms[3] = {m0, m1, m2}, ss[3] = {s0, s1, s2}, zs[3] = {z0, z1, z2};
     for (int q = 0; q < 3; q++) {
         acc[q] = _mm256_fmadd_pd(wm, ms[q], acc[q]);
+        if (!dip) continue;
         acc[3 + 3 * q] = _mm256_fmadd_pd(wx, ss[q], acc[3 + 3 * q]);
         acc[4 + 3 * q] = _mm256_fmadd_pd(wy, ss[q], acc[4 + 3 * q]);
         acc[5 + 3 * q] = _mm256_fmadd_pd(wd, zs[q], acc[5 + 3 * q]);
@@ -222,6 +230,7 @@ static inline void filter_row(const double *restrict base, i64 zoff, i64 stride,
     }
     for (int q = 0; q < 3; q++) {
         acc[q] += gm * m[q];
+        if (!dip) continue;
         acc[3 + 3 * q] += gx * sd[q];
         acc[4 + 3 * q] += gy * sd[q];
         acc[5 + 3 * q] += gd * sz[q];
@@ -242,6 +251,151 @@ static inline void filter_sums(const acc_t *acc, double *out) {
 }
 
 /* ------------------------------------------------------------------------------------------ */
+/* The same rows in single precision: 8 floats per block                                      */
+/* ------------------------------------------------------------------------------------------ */
+
+/* A single-precision solve (spectral.SINGLE_PRECISION_RTOL) spreads onto and filters from float
+ * grids; doing its arithmetic in float too puts 8 lanes in each vector instead of 4.  The terms
+ * and their order are those of spread_row and filter_row.  A filter's row sums are weighted into
+ * float accumulators (sacc_t) that are flushed into the particle's double sums once per x slab of
+ * its window (flush_slab), so that no float sum runs over more than one slab's rows. */
+
+static inline __attribute__((always_inline)) void spread_row_f32(
+    float *restrict base, i64 zoff, i64 stride, const float *ezm, const float *ezd, const float *ezz, i64 k0, i64 k1,
+    i64 d0, i64 d1, const double *a, const double *b, const double *c, const int terms) {
+    i64 lo = terms == TERMS_DIP ? d0 : k0, hi = terms == TERMS_DIP ? d1 : k1;
+    if (hi <= lo) return;
+#ifdef __AVX2__
+    const __m256 step = _mm256_set_ps(7.f, 6.f, 5.f, 4.f, 3.f, 2.f, 1.f, 0.f);
+    __m256 a0, a1, a2, b0, b1, b2, c0, c1, c2;
+    if (terms & TERMS_MONO) {
+        a0 = _mm256_set1_ps((float)a[0]); a1 = _mm256_set1_ps((float)a[1]); a2 = _mm256_set1_ps((float)a[2]);
+    }
+    if (terms & TERMS_DIP) {
+        b0 = _mm256_set1_ps((float)b[0]); b1 = _mm256_set1_ps((float)b[1]); b2 = _mm256_set1_ps((float)b[2]);
+        c0 = _mm256_set1_ps((float)c[0]); c1 = _mm256_set1_ps((float)c[1]); c2 = _mm256_set1_ps((float)c[2]);
+    }
+    __m256 lo_m = _mm256_set1_ps((float)k0), hi_m = _mm256_set1_ps((float)k1);
+    __m256 lo_d = _mm256_set1_ps((float)d0), hi_d = _mm256_set1_ps((float)d1);
+    i64 g = (zoff + lo) & ~(i64)7;
+    __m256 pos = _mm256_add_ps(_mm256_set1_ps((float)(g - zoff)), step);
+    const __m256 eight = _mm256_set1_ps(8.f);
+    for (; g < zoff + hi; g += 8, pos = _mm256_add_ps(pos, eight)) { /* every block masked, as in spread_row */
+        i64 t = g - zoff;
+        float *p0 = base + g, *p1 = p0 + stride, *p2 = p1 + stride;
+        __m256 f0 = _mm256_load_ps(p0), f1 = _mm256_load_ps(p1), f2 = _mm256_load_ps(p2);
+        if (terms & TERMS_MONO) {
+            __m256i in = _mm256_castps_si256(_mm256_and_ps(_mm256_cmp_ps(pos, lo_m, _CMP_GE_OQ),
+                                                           _mm256_cmp_ps(pos, hi_m, _CMP_LT_OQ)));
+            __m256 u = _mm256_maskload_ps(ezm + t, in);
+            f0 = _mm256_fmadd_ps(a0, u, f0); f1 = _mm256_fmadd_ps(a1, u, f1); f2 = _mm256_fmadd_ps(a2, u, f2);
+        }
+        if (terms & TERMS_DIP) {
+            __m256i in = _mm256_castps_si256(_mm256_and_ps(_mm256_cmp_ps(pos, lo_d, _CMP_GE_OQ),
+                                                           _mm256_cmp_ps(pos, hi_d, _CMP_LT_OQ)));
+            __m256 v = _mm256_maskload_ps(ezd + t, in), w = _mm256_maskload_ps(ezz + t, in);
+            f0 = _mm256_fmadd_ps(b0, v, _mm256_fmadd_ps(c0, w, f0));
+            f1 = _mm256_fmadd_ps(b1, v, _mm256_fmadd_ps(c1, w, f1));
+            f2 = _mm256_fmadd_ps(b2, v, _mm256_fmadd_ps(c2, w, f2));
+        }
+        _mm256_store_ps(p0, f0); _mm256_store_ps(p1, f1); _mm256_store_ps(p2, f2);
+    }
+#else
+    float *col = base + zoff;
+    float af[3] = {(float)a[0], (float)a[1], (float)a[2]}, bf[3] = {(float)b[0], (float)b[1], (float)b[2]},
+          cf[3] = {(float)c[0], (float)c[1], (float)c[2]};
+    for (i64 t = lo; t < hi; t++) {
+        float u = ((terms & TERMS_MONO) && t >= k0 && t < k1) ? ezm[t] : 0.f;
+        int in = (terms & TERMS_DIP) && t >= d0 && t < d1;
+        float v = in ? ezd[t] : 0.f, w = in ? ezz[t] : 0.f;
+        for (int q = 0; q < 3; q++)
+            col[t + q * stride] += ((terms & TERMS_MONO) ? af[q] * u : 0.f) + ((terms & TERMS_DIP) ? bf[q] * v + cf[q] * w : 0.f);
+    }
+#endif
+}
+
+#ifdef __AVX2__
+typedef __m256 sacc_t;
+#else
+typedef float sacc_t;
+#endif
+
+/* filter_row in float: the 12 weighted row sums into sacc (laid out as acc). */
+static inline __attribute__((always_inline)) void filter_row_f32(
+    const float *restrict base, i64 zoff, i64 stride, const float *ezm, const float *ezd, const float *ezz, i64 k0,
+    i64 k1, i64 d0, i64 d1, float gm, float gx, float gy, float gd, sacc_t *sacc, const int dip) {
+    i64 lo = k0 < d0 ? k0 : d0, hi = k1 > d1 ? k1 : d1;
+    if (hi <= lo) return;
+#ifdef __AVX2__
+    const __m256 step = _mm256_set_ps(7.f, 6.f, 5.f, 4.f, 3.f, 2.f, 1.f, 0.f);
+    __m256 m0 = _mm256_setzero_ps(), m1 = m0, m2 = m0, s0 = m0, s1 = m0, s2 = m0, z0 = m0, z1 = m0, z2 = m0;
+    __m256 lo_m = _mm256_set1_ps((float)k0), hi_m = _mm256_set1_ps((float)k1);
+    __m256 lo_d = _mm256_set1_ps((float)d0), hi_d = _mm256_set1_ps((float)d1);
+    i64 g = (zoff + lo) & ~(i64)7;
+    __m256 pos = _mm256_add_ps(_mm256_set1_ps((float)(g - zoff)), step);
+    const __m256 eight = _mm256_set1_ps(8.f);
+    for (; g < zoff + hi; g += 8, pos = _mm256_add_ps(pos, eight)) {
+        i64 t = g - zoff;
+        const float *p0 = base + g;
+        __m256 u0 = _mm256_load_ps(p0), u1 = _mm256_load_ps(p0 + stride), u2 = _mm256_load_ps(p0 + 2 * stride);
+        __m256i in_m = _mm256_castps_si256(_mm256_and_ps(_mm256_cmp_ps(pos, lo_m, _CMP_GE_OQ),
+                                                         _mm256_cmp_ps(pos, hi_m, _CMP_LT_OQ)));
+        __m256i in_d = _mm256_castps_si256(_mm256_and_ps(_mm256_cmp_ps(pos, lo_d, _CMP_GE_OQ),
+                                                         _mm256_cmp_ps(pos, hi_d, _CMP_LT_OQ)));
+        __m256 e = _mm256_maskload_ps(ezm + t, in_m);
+        m0 = _mm256_fmadd_ps(u0, e, m0); m1 = _mm256_fmadd_ps(u1, e, m1); m2 = _mm256_fmadd_ps(u2, e, m2);
+        if (dip) {
+            __m256 v = _mm256_maskload_ps(ezd + t, in_d), w = _mm256_maskload_ps(ezz + t, in_d);
+            s0 = _mm256_fmadd_ps(u0, v, s0); s1 = _mm256_fmadd_ps(u1, v, s1); s2 = _mm256_fmadd_ps(u2, v, s2);
+            z0 = _mm256_fmadd_ps(u0, w, z0); z1 = _mm256_fmadd_ps(u1, w, z1); z2 = _mm256_fmadd_ps(u2, w, z2);
+        }
+    }
+    __m256 wm = _mm256_set1_ps(gm), wx = _mm256_set1_ps(gx), wy = _mm256_set1_ps(gy), wd = _mm256_set1_ps(gd);
+    __m256 ms[3] = {m0, m1, m2}, ss[3] = {s0, s1, s2}, zs[3] = {z0, z1, z2};
+    for (int q = 0; q < 3; q++) {
+        sacc[q] = _mm256_fmadd_ps(wm, ms[q], sacc[q]);
+        if (!dip) continue;
+        sacc[3 + 3 * q] = _mm256_fmadd_ps(wx, ss[q], sacc[3 + 3 * q]);
+        sacc[4 + 3 * q] = _mm256_fmadd_ps(wy, ss[q], sacc[4 + 3 * q]);
+        sacc[5 + 3 * q] = _mm256_fmadd_ps(wd, zs[q], sacc[5 + 3 * q]);
+    }
+#else
+    const float *col = base + zoff;
+    float m[3] = {0}, sd[3] = {0}, sz[3] = {0};
+    for (i64 t = lo; t < hi; t++) {
+        float e = (t >= k0 && t < k1) ? ezm[t] : 0.f;
+        int in = t >= d0 && t < d1;
+        float v = in ? ezd[t] : 0.f, w = in ? ezz[t] : 0.f;
+        for (int q = 0; q < 3; q++) {
+            float u = col[t + q * stride];
+            m[q] += u * e; sd[q] += u * v; sz[q] += u * w;
+        }
+    }
+    for (int q = 0; q < 3; q++) {
+        sacc[q] += gm * m[q];
+        if (!dip) continue;
+        sacc[3 + 3 * q] += gx * sd[q];
+        sacc[4 + 3 * q] += gy * sd[q];
+        sacc[5 + 3 * q] += gd * sz[q];
+    }
+#endif
+}
+
+/* acc += sacc (widened to double), and sacc = 0. */
+static inline void flush_slab(sacc_t *sacc, acc_t *acc) {
+    for (int q = 0; q < 12; q++) {
+#ifdef __AVX2__
+        __m256d lo = _mm256_cvtps_pd(_mm256_castps256_ps128(sacc[q])), hi = _mm256_cvtps_pd(_mm256_extractf128_ps(sacc[q], 1));
+        acc[q] = _mm256_add_pd(acc[q], _mm256_add_pd(lo, hi));
+        sacc[q] = _mm256_setzero_ps();
+#else
+        acc[q] += (double)sacc[q];
+        sacc[q] = 0.f;
+#endif
+    }
+}
+
+/* ------------------------------------------------------------------------------------------ */
 /* Tiles                                                                                       */
 /* ------------------------------------------------------------------------------------------ */
 
@@ -255,10 +409,11 @@ static i64 in_tile(const Stencil *s, int ax, i64 p, i64 lo, i64 hi, i64 *out) {
     return k;
 }
 
-/* A particle's stencil as a tile sees it: its z profiles, per-axis factors and indices, the
- * buffer offset of its window's first z position, and its window positions inside the tile. */
+/* A particle's stencil as a tile sees it: its z profiles (double and float), per-axis factors and
+ * indices, the buffer offset of its window's first z position, and its window positions inside the tile. */
 typedef struct {
     const double *ezm, *ezd, *ezz;       /* z profiles: monopole, dipole, dipole * (z - Y_z) */
+    const float *fzm, *fzd, *fzz;        /* the same in float */
     const double *mx, *my, *qx, *qy;     /* x and y factors: monopole, dipole */
     const double *sx, *sy;               /* x and y displacements */
     const i64 *ix, *iy;                  /* wrapped grid indices along x and y */
@@ -267,8 +422,10 @@ typedef struct {
 
 static inline ParticleView particle_view(const Stencil *s, i64 p, i64 x0, i64 x1, i64 y0, i64 y1, i64 *ia_list,
                                          i64 *ib_list) {
+    const float *zf = s->zprof32 + p * s->m;
+    i64 nm = s->n * s->m;
     ParticleView v = {
-        AT3(s->mono, s, 2, p), AT3(s->dip, s, 2, p), s->dipz + p * s->m,
+        AT3(s->mono, s, 2, p), AT3(s->dip, s, 2, p), s->dipz + p * s->m, zf, zf + nm, zf + 2 * nm,
         AT3(s->mono, s, 0, p), AT3(s->mono, s, 1, p), AT3(s->dip, s, 0, p), AT3(s->dip, s, 1, p),
         AT3(s->disp, s, 0, p), AT3(s->disp, s, 1, p),
         AT3(s->index, s, 0, p), AT3(s->index, s, 1, p),
@@ -276,12 +433,25 @@ static inline ParticleView particle_view(const Stencil *s, i64 p, i64 x0, i64 x1
     return v;
 }
 
+/* Buffer stride between components (in doubles or, f32, floats): the tile's columns plus a pad, so
+ * that the three component streams of a row do not sit a multiple of 4 KiB apart (loads would wait
+ * on unrelated stores). */
+static i64 component_stride(const Stencil *s, int f32) {
+    i64 size = f32 ? 4 : 8, line = 64 / size;
+    i64 n = s->tx * s->ty * column_length(s, f32);
+    n = (n + line - 1) & ~(line - 1); /* whole 64-byte lines */
+    i64 bytes = (n * size) % 4096;
+    return n + (bytes < 512 || bytes > 3584 ? 576 / size : 0);
+}
+
+/* The particles of tile t add their rows to buf (3 components at stride apart), doubles or (f32)
+ * floats; terms and f32 are constants at every call, so each combination gets its own loops. */
 static inline __attribute__((always_inline)) void spread_particles(
-    const Stencil *s, i64 t, const double *force, const double *gs, double *restrict buf, i64 *ia_list,
-    i64 *ib_list, i64 x0, i64 x1, i64 y0, i64 y1, i64 stride, const int terms) {
+    const Stencil *s, i64 t, const double *force, const double *gs, void *restrict buf, i64 *ia_list,
+    i64 *ib_list, i64 x0, i64 x1, i64 y0, i64 y1, i64 stride, const int terms, const int f32) {
     const int use_f = terms & TERMS_MONO, use_g = terms & TERMS_DIP;
     /* locals, not loads through s: stores to the buffer could otherwise alias them */
-    const i64 m = s->m, nzb = column_length(s), ty = s->ty, row_bytes = s->row_bytes;
+    const i64 m = s->m, nzb = column_length(s, f32), ty = s->ty, row_bytes = s->row_bytes;
     const void *rows = s->rows;
     for (i64 q = s->tile_start[t]; q < s->tile_start[t + 1]; q++) {
         i64 p = s->tile_particles[q];
@@ -294,7 +464,7 @@ static inline __attribute__((always_inline)) void spread_particles(
             i64 ia = ia_list[u];
             double gmx = cm * pv.mx[ia], gdx = cd * pv.qx[ia], dx = pv.sx[ia];
             double bx[3] = {G[0] * dx, G[3] * dx, G[6] * dx};
-            double *slab = buf + (pv.ix[ia] - x0) * ty * nzb;
+            i64 slab = (pv.ix[ia] - x0) * ty * nzb;
             for (i64 v = 0; v < pv.nb; v++) {
                 i64 ib = ib_list[v];
                 i64 k0, k1, d0, d1;
@@ -306,110 +476,226 @@ static inline __attribute__((always_inline)) void spread_particles(
                     b[k] = (bx[k] + G[3 * k + 1] * dy) * gd;
                     c[k] = G[3 * k + 2] * gd;
                 }
-                spread_row(slab + (pv.iy[ib] - y0) * nzb, pv.zoff, stride, pv.ezm, pv.ezd, pv.ezz, k0, k1, d0, d1, a,
-                           b, c, terms);
+                i64 at = slab + (pv.iy[ib] - y0) * nzb;
+                if (f32)
+                    spread_row_f32((float *)buf + at, pv.zoff, stride, pv.fzm, pv.fzd, pv.fzz, k0, k1, d0, d1, a, b,
+                                   c, terms);
+                else
+                    spread_row((double *)buf + at, pv.zoff, stride, pv.ezm, pv.ezd, pv.ezz, k0, k1, d0, d1, a, b, c,
+                               terms);
             }
         }
     }
 }
 
-/* Buffer stride between components: the tile's columns plus a pad, so that the three component
- * streams of a row do not sit a multiple of 4 KiB apart (loads would wait on unrelated stores). */
-static i64 component_stride(const Stencil *s) {
-    i64 n = s->tx * s->ty * column_length(s);
-    n = (n + 7) & ~(i64)7; /* whole 64-byte lines */
-    return n + ((n * 8) % 4096 < 512 || (n * 8) % 4096 > 3584 ? 72 : 0);
+/* Column helpers of both element types T: fold_column adds a spread column's ghosts onto their
+ * periodic images and writes its nz points to dst (if not NULL); fill_ghosts copies a column's
+ * ghosts from its nz points, and load_column reads those from src + at, a grid of doubles or
+ * (src_f32) floats, first.  col: m ghosts, nz points, m ghosts; m may exceed nz. */
+#define COLUMN_HELPERS(T, SUFFIX)                                                                   \
+    static void fold_column##SUFFIX(T *col, T *dst, i64 nz, i64 m) {                               \
+        if (m <= nz)                                                                                \
+            for (i64 z = 0; z < m; z++) {                                                           \
+                col[z + nz] += col[z];                                                              \
+                col[m + z] += col[nz + m + z];                                                      \
+            }                                                                                       \
+        else /* windows wider than the grid along z: ghosts may lie more than nz away */           \
+            for (i64 z = 0; z < m; z++) {                                                           \
+                col[m + ((z - m) % nz + nz) % nz] += col[z];                                        \
+                col[m + z % nz] += col[nz + m + z];                                                 \
+            }                                                                                       \
+        if (dst) memcpy(dst, col + m, sizeof(T) * nz);                                              \
+    }                                                                                               \
+    static void fill_ghosts##SUFFIX(T *col, i64 nz, i64 m) {                                        \
+        const T *c = col + m;                                                                       \
+        if (m <= nz) {                                                                              \
+            memcpy(col, c + nz - m, sizeof(T) * m);                                                 \
+            memcpy(col + nz + m, c, sizeof(T) * m);                                                 \
+        } else                                                                                      \
+            for (i64 z = 0; z < m; z++) {                                                           \
+                col[z] = c[((z - m) % nz + nz) % nz];                                               \
+                col[nz + m + z] = c[z % nz];                                                        \
+            }                                                                                       \
+    }                                                                                               \
+    static void load_column##SUFFIX(T *col, const void *src, i64 at, int src_f32, i64 nz, i64 m) { \
+        if (src_f32)                                                                                \
+            for (i64 z = 0; z < nz; z++) col[m + z] = (T)((const float *)src)[at + z];             \
+        else                                                                                        \
+            for (i64 z = 0; z < nz; z++) col[m + z] = (T)((const double *)src)[at + z];            \
+        fill_ghosts##SUFFIX(col, nz, m);                                                            \
+    }
+COLUMN_HELPERS(double, _f64)
+COLUMN_HELPERS(float, _f32)
+
+/* ------------------------------------------------------------------------------------------ */
+/* The z transforms fused into the tiles (column_fft.h): half spectra along z in, or out       */
+/* ------------------------------------------------------------------------------------------ */
+
+/* A thread's share of the fused transforms: the plan (shared) and its vectors of scratch. */
+typedef struct {
+    const ColumnFFT *plan; /* NULL: not fused */
+    void *work;            /* 4M + 2 vectors of 8 floats */
+} ZPass;
+
+/* Whether the fused solve takes grids of nz points along z (this build has AVX2, nz a power of two >= 16). */
+int fcm_fused_supported(i64 nz) {
+#ifdef __AVX2__
+    return column_fft_supported(nz);
+#else
+    (void)nz;
+    return 0;
+#endif
 }
 
-static void spread_tile(const Stencil *s, i64 t, const double *force, const double *gs, int use_f, int use_g,
-                        double *buf, i64 *ia_list, i64 *ib_list, void *f, int f32) {
-    i64 x0, x1, y0, y1, m = s->m, nz = s->nz, nzb = column_length(s), ty = s->ty, stride = component_stride(s);
-    tile_bounds(s, t, &x0, &x1, &y0, &y1);
-    memset(buf, 0, sizeof(double) * 3 * stride);
-    if (use_f && use_g) spread_particles(s, t, force, gs, buf, ia_list, ib_list, x0, x1, y0, y1, stride, TERMS_BOTH);
-    else if (use_g) spread_particles(s, t, force, gs, buf, ia_list, ib_list, x0, x1, y0, y1, stride, TERMS_DIP);
-    else spread_particles(s, t, force, gs, buf, ia_list, ib_list, x0, x1, y0, y1, stride, TERMS_MONO);
-    /* fold the ghosts onto their periodic images, then write the tile's columns */
-    i64 nxyz = s->nx * s->ny * nz;
+#ifdef __AVX2__
+/* The 8 buffer columns (i, j..j+8) of component k, in a buffer of floats or (f64) doubles (lanes
+ * past y1 repeat column j), and their places in a half-spectrum grid hz (3,nx,ny,nz/2+1) of
+ * interleaved complex floats. */
+static int column_group(const Stencil *s, void *buf, int f64, float *hz, int k, i64 i, i64 j, i64 x0, i64 y0, i64 y1,
+                        void **col, float **spec) {
+    i64 nzb = column_length(s, !f64), stride = component_stride(s, !f64), nzh = s->nz / 2 + 1;
+    int lanes = y1 - j < 8 ? (int)(y1 - j) : 8;
+    for (int c = 0; c < 8; c++) {
+        i64 jc = j + (c < lanes ? c : 0), at = column_at(i, jc, x0, y0, s->ty, nzb) + k * stride + s->m;
+        col[c] = f64 ? (void *)((double *)buf + at) : (void *)((float *)buf + at);
+        spec[c] = hz + 2 * (((k * s->nx + i) * s->ny + jc) * nzh);
+    }
+    return lanes;
+}
+
+/* hz at the tile's columns = the z half spectra of its folded buffer columns. */
+static void tile_to_spectra(const Stencil *s, const ZPass *z, float *buf, float *hz, i64 x0, i64 x1, i64 y0, i64 y1) {
+    i64 m = z->plan->half;
+    __m256 *re = z->work, *im = re + m, *xr = im + m, *xi = xr + m + 1;
+    void *col[8];
+    float *spec[8];
     for (int k = 0; k < 3; k++)
         for (i64 i = x0; i < x1; i++)
-            for (i64 j = y0; j < y1; j++) {
-                double *col = column(buf, i, j, x0, y0, ty, nzb) + k * stride;
-                if (m <= nz)
-                    for (i64 z = 0; z < m; z++) {
-                        col[z + nz] += col[z];
-                        col[m + z] += col[nz + m + z];
-                    }
-                else /* windows wider than the grid along z: ghosts may lie more than nz away */
-                    for (i64 z = 0; z < m; z++) {
-                        col[m + ((z - m) % nz + nz) % nz] += col[z];
-                        col[m + z % nz] += col[nz + m + z];
-                    }
-                i64 at = k * nxyz + (i * s->ny + j) * nz;
-                if (f32) /* a single-precision solve: the grid is float, the buffer's sums double */
-                    for (i64 z = 0; z < nz; z++) ((float *)f)[at + z] = (float)col[m + z];
-                else
-                    memcpy((double *)f + at, col + m, sizeof(double) * nz);
+            for (i64 j = y0; j < y1; j += 8) {
+                int lanes = column_group(s, buf, 0, hz, k, i, j, x0, y0, y1, col, spec);
+                rfft8(z->plan, (const float *const *)col, re, im, xr, xi);
+                store_spectra8(z->plan, xr, xi, spec, lanes);
             }
 }
 
-/* Buffer column col (m ghosts, nz points, m ghosts) from grid column src of nz doubles or floats. */
-static void load_column(double *col, const void *src, i64 at, int f32, i64 nz, i64 m) {
-    if (f32) {
-        const float *g = (const float *)src + at;
-        for (i64 z = 0; z < nz; z++) col[m + z] = g[z];
-    } else
-        memcpy(col + m, (const double *)src + at, sizeof(double) * nz);
-    /* the ghosts from the column just loaded (m may exceed nz) */
-    const double *c = col + m;
-    if (m <= nz) {
-        memcpy(col, c + nz - m, sizeof(double) * m);
-        memcpy(col + nz + m, c, sizeof(double) * m);
-    } else
-        for (i64 z = 0; z < m; z++) {
-            col[z] = c[((z - m) % nz + nz) % nz];
-            col[nz + m + z] = c[z % nz];
-        }
-}
-
-static void filter_tile(const Stencil *s, i64 t, const void *u, int f32, double weight, double *restrict buf,
-                        i64 *ia_list, i64 *ib_list, double *part) {
-    i64 x0, x1, y0, y1, m = s->m, nz = s->nz, nzb = column_length(s), ty = s->ty, row_bytes = s->row_bytes;
-    const void *rows = s->rows;
-    tile_bounds(s, t, &x0, &x1, &y0, &y1);
-    i64 stride = component_stride(s), nxyz = s->nx * s->ny * nz;
-    /* the tile's columns with their periodic ghosts (m below, m above; m may exceed nz) */
+/* The tile's buffer columns of floats or (f64) doubles, with their ghosts, = the inverse z transforms
+ * of hz at its columns. */
+static void spectra_to_tile(const Stencil *s, const ZPass *z, const float *hz, void *buf, int f64, i64 x0, i64 x1,
+                            i64 y0, i64 y1) {
+    i64 m = z->plan->half;
+    __m256 *re = z->work, *im = re + m, *xr = im + m, *xi = xr + m + 1;
+    void *col[8];
+    float *spec[8];
     for (int k = 0; k < 3; k++)
         for (i64 i = x0; i < x1; i++)
-            for (i64 j = y0; j < y1; j++)
-                load_column(column(buf, i, j, x0, y0, ty, nzb) + k * stride, u, k * nxyz + (i * s->ny + j) * nz, f32,
-                            nz, m);
+            for (i64 j = y0; j < y1; j += 8) {
+                int lanes = column_group(s, buf, f64, (float *)hz, k, i, j, x0, y0, y1, col, spec);
+                irfft8(z->plan, (const float *const *)spec, col, lanes, f64, re, im, xr, xi);
+                for (int c = 0; c < lanes; c++) {
+                    if (f64) fill_ghosts_f64((double *)col[c] - s->m, s->nz, s->m);
+                    else fill_ghosts_f32((float *)col[c] - s->m, s->nz, s->m);
+                }
+            }
+}
+#endif
+
+/* Tile t of f (3,nx,ny,nz), doubles or (f32) floats, summed in the same precision in buf; fused (z->plan,
+ * f32 only): f is the grid of z half spectra (3,nx,ny,nz/2+1) instead. */
+static inline __attribute__((always_inline)) void spread_tile(const Stencil *s, i64 t, const double *force,
+                                                              const double *gs, int use_f, int use_g, void *buf,
+                                                              i64 *ia_list, i64 *ib_list, void *f, const ZPass *z,
+                                                              const int f32) {
+    i64 x0, x1, y0, y1, nz = s->nz, nzb = column_length(s, f32), ty = s->ty, stride = component_stride(s, f32);
+    tile_bounds(s, t, &x0, &x1, &y0, &y1);
+    memset(buf, 0, (f32 ? sizeof(float) : sizeof(double)) * 3 * stride);
+    if (use_f && use_g)
+        spread_particles(s, t, force, gs, buf, ia_list, ib_list, x0, x1, y0, y1, stride, TERMS_BOTH, f32);
+    else if (use_g)
+        spread_particles(s, t, force, gs, buf, ia_list, ib_list, x0, x1, y0, y1, stride, TERMS_DIP, f32);
+    else
+        spread_particles(s, t, force, gs, buf, ia_list, ib_list, x0, x1, y0, y1, stride, TERMS_MONO, f32);
+    i64 nxyz = s->nx * s->ny * nz;
+    int fused = f32 && z->plan;
+    for (int k = 0; k < 3; k++)
+        for (i64 i = x0; i < x1; i++)
+            for (i64 j = y0; j < y1; j++) {
+                i64 col = column_at(i, j, x0, y0, ty, nzb) + k * stride, at = k * nxyz + (i * s->ny + j) * nz;
+                if (f32) fold_column_f32((float *)buf + col, fused ? NULL : (float *)f + at, nz, s->m);
+                else fold_column_f64((double *)buf + col, (double *)f + at, nz, s->m);
+            }
+#ifdef __AVX2__
+    if (fused) tile_to_spectra(s, z, buf, f, x0, x1, y0, y1);
+#endif
+}
+
+/* The 12 filter sums of tile t's particles into part, from u (3,nx,ny,nz) of doubles or (u_f32)
+ * floats.  With f32 (a float grid) each x slab's rows are summed in float and added to the
+ * particle's double sums; without, everything is summed in double.  Fused (z->plan): u is the grid
+ * of z half spectra (3,nx,ny,nz/2+1) of complex floats instead. */
+static inline __attribute__((always_inline)) void filter_tile(const Stencil *s, i64 t, const void *u, int u_f32,
+                                                              double weight, void *restrict buf, i64 *ia_list,
+                                                              i64 *ib_list, double *part, const ZPass *z,
+                                                              const int f32) {
+    i64 x0, x1, y0, y1, m = s->m, nz = s->nz, nzb = column_length(s, f32), ty = s->ty, row_bytes = s->row_bytes;
+    const void *rows = s->rows;
+    tile_bounds(s, t, &x0, &x1, &y0, &y1);
+    i64 stride = component_stride(s, f32), nxyz = s->nx * s->ny * nz;
+#ifdef __AVX2__
+    if (z->plan) spectra_to_tile(s, z, u, buf, !f32, x0, x1, y0, y1);
+    else
+#else
+    (void)z;
+#endif
+    for (int k = 0; k < 3; k++)
+        for (i64 i = x0; i < x1; i++)
+            for (i64 j = y0; j < y1; j++) {
+                i64 col = column_at(i, j, x0, y0, ty, nzb) + k * stride, at = k * nxyz + (i * s->ny + j) * nz;
+                if (f32) load_column_f32((float *)buf + col, u, at, 1, nz, m);
+                else load_column_f64((double *)buf + col, u, at, u_f32, nz, m);
+            }
     for (i64 q = s->tile_start[t]; q < s->tile_start[t + 1]; q++) {
         i64 p = s->tile_particles[q];
         double cm = weight * s->norm_m[p], cd = weight * s->norm_d[p];
         const ParticleView pv = particle_view(s, p, x0, x1, y0, y1, ia_list, ib_list);
         acc_t acc[12];
+        sacc_t sacc[12];
         memset(acc, 0, sizeof acc);
+        memset(sacc, 0, sizeof sacc);
         for (i64 u = 0; u < pv.na; u++) {
             i64 ia = ia_list[u];
             double gmx = cm * pv.mx[ia], gdx = cd * pv.qx[ia], dx = pv.sx[ia];
-            const double *slab = buf + (pv.ix[ia] - x0) * ty * nzb;
+            i64 slab = (pv.ix[ia] - x0) * ty * nzb;
             for (i64 v = 0; v < pv.nb; v++) {
                 i64 ib = ib_list[v];
                 i64 k0, k1, d0, d1;
                 row_of(rows, row_bytes, m, p, ia, ib, &k0, &k1, &d0, &d1);
                 if (k1 <= k0) continue;
                 double gm = gmx * pv.my[ib], gd = gdx * pv.qy[ib];
-                filter_row(slab + (pv.iy[ib] - y0) * nzb, pv.zoff, stride, pv.ezm, pv.ezd, pv.ezz, k0, k1, d0, d1, gm,
-                           gd * dx, gd * pv.sy[ib], gd, acc);
+                i64 at = slab + (pv.iy[ib] - y0) * nzb;
+                float gx = (float)(gd * dx), gy = (float)(gd * pv.sy[ib]);
+                const float *bf = (const float *)buf + at;
+                const double *bd = (const double *)buf + at;
+                /* rows outside the dipole ball (a level's is smaller than its monopole sphere) add no A terms */
+                if (f32 && d1 > d0)
+                    filter_row_f32(bf, pv.zoff, stride, pv.fzm, pv.fzd, pv.fzz, k0, k1, d0, d1, gm, gx, gy, gd, sacc, 1);
+                else if (f32)
+                    filter_row_f32(bf, pv.zoff, stride, pv.fzm, pv.fzd, pv.fzz, k0, k1, d0, d1, gm, gx, gy, gd, sacc, 0);
+                else if (d1 > d0)
+                    filter_row(bd, pv.zoff, stride, pv.ezm, pv.ezd, pv.ezz, k0, k1, d0, d1, gm, gd * dx, gd * pv.sy[ib],
+                               gd, acc, 1);
+                else
+                    filter_row(bd, pv.zoff, stride, pv.ezm, pv.ezd, pv.ezz, k0, k1, d0, d1, gm, gd * dx, gd * pv.sy[ib],
+                               gd, acc, 0);
             }
+            if (f32) flush_slab(sacc, acc);
         }
         filter_sums(acc, part + 12 * q);
     }
 }
 
-/* Doubles of one thread's tile buffer (3 components at component_stride apart). */
-i64 fcm_scratch_doubles(const Stencil *s) { return 3 * component_stride(s) + 8; }
+/* Doubles of one thread's tile buffer (3 components at component_stride apart; the float layout
+ * needs fewer bytes). */
+i64 fcm_scratch_doubles(const Stencil *s) { return 3 * component_stride(s, 0) + 8; }
 
 /* The calling thread's tile buffer (64-byte aligned) and index lists in the scratch arrays. */
 typedef struct { double *buf; i64 *ia, *ib; } Workspace;
@@ -421,29 +707,76 @@ static Workspace workspace(const Stencil *s, double *scratch, i64 *ilist) {
     return w;
 }
 
-/* f (3,nx,ny,nz) = the force density of eq 2-9, doubles or (f32) floats.  scratch: threads x
- * fcm_scratch_doubles doubles; ilist: threads x 2m integers. */
-void fcm_spread(const Stencil *s, const double *force, const double *gs, int use_f, int use_g, void *f, int f32,
-                double *scratch, i64 *ilist, int threads) {
-    #pragma omp parallel num_threads(threads)
-    {
-        Workspace w = workspace(s, scratch, ilist);
-        #pragma omp for schedule(dynamic, 1)
-        for (i64 t = 0; t < s->ntiles; t++) spread_tile(s, t, force, gs, use_f, use_g, w.buf, w.ia, w.ib, f, f32);
-    }
+/* The fused transforms' plan for a call (fused: f32 and fcm_fused_supported(nz)); plan->n = 0 if not
+ * fused.  Returns 0 when memory runs out. */
+static int zplan(const Stencil *s, int fused, ColumnFFT *plan) {
+    plan->n = 0;
+    return !fused || column_fft_init(plan, s->nz);
 }
 
-/* vel (N,3), amom (N,3,3): the filtered moments of u (3,nx,ny,nz), doubles or (f32) floats, summed in
- * double; part (E,12) per-tile sums.
- * particle_start/particle_entries: each particle's entries of tile_particles, in a fixed order. */
-void fcm_filter(const Stencil *s, const i64 *particle_start, const i64 *particle_entries, double weight,
-                const void *u, int f32, double *part, double *vel, double *amom, double *scratch, i64 *ilist,
-                int threads) {
-    #pragma omp parallel num_threads(threads)
+/* The calling thread's ZPass (its scratch vectors allocated here; free them with zpass_free). */
+static ZPass zpass(const ColumnFFT *plan) {
+    ZPass z = {NULL, NULL};
+    if (plan->n) {
+        z.work = aligned_alloc(32, 32 * (size_t)(4 * (plan->half + 1)));
+        if (z.work) z.plan = plan;
+    }
+    return z;
+}
+
+static void zpass_free(ZPass *z) { free(z->work); }
+
+/* f (3,nx,ny,nz) = the force density of eq 2-9, doubles or (f32) floats, summed in that precision;
+ * fused (f32 only, fcm_fused_supported(nz)): f is its z half spectra (3,nx,ny,nz/2+1) of complex floats.
+ * scratch: threads x fcm_scratch_doubles doubles; ilist: threads x 2m integers.  Returns 0 (and
+ * writes nothing) if the fused transforms' memory could not be allocated. */
+int fcm_spread(const Stencil *s, const double *force, const double *gs, int use_f, int use_g, void *f, int f32,
+               int fused, double *scratch, i64 *ilist, int threads) {
+    ColumnFFT plan;
+    int ok = zplan(s, f32 && fused, &plan);
+    if (ok) {
+        #pragma omp parallel num_threads(threads) reduction(&& : ok)
+        {
+            Workspace w = workspace(s, scratch, ilist);
+            ZPass z = zpass(&plan);
+            ok = !plan.n || z.plan;
+            #pragma omp for schedule(dynamic, 1)
+            for (i64 t = 0; t < s->ntiles; t++) {
+                if (!ok) continue;
+                if (f32) spread_tile(s, t, force, gs, use_f, use_g, w.buf, w.ia, w.ib, f, &z, 1);
+                else spread_tile(s, t, force, gs, use_f, use_g, w.buf, w.ia, w.ib, f, &z, 0);
+            }
+            zpass_free(&z);
+        }
+    }
+    if (plan.n) column_fft_free(&plan);
+    return ok;
+}
+
+/* vel (N,3), amom (N,3,3): the filtered moments of u (3,nx,ny,nz), doubles or (f32) floats, summed
+ * in double or (float_sums, a float grid only) each slab's rows in float; fused (f32 only,
+ * fcm_fused_supported(nz)): u is its z half spectra (3,nx,ny,nz/2+1) of complex floats, transformed
+ * back tile by tile.  part (E,12) per-tile sums; particle_start/particle_entries: each particle's
+ * entries of tile_particles, in a fixed order.  Returns 0 if the fused transforms' memory could not
+ * be allocated. */
+int fcm_filter(const Stencil *s, const i64 *particle_start, const i64 *particle_entries, double weight,
+               const void *u, int f32, int float_sums, int fused, double *part, double *vel, double *amom,
+               double *scratch, i64 *ilist, int threads) {
+    ColumnFFT plan;
+    int ok = zplan(s, f32 && fused, &plan);
+    if (!ok) return 0;
+    #pragma omp parallel num_threads(threads) reduction(&& : ok)
     {
         Workspace w = workspace(s, scratch, ilist);
+        ZPass z = zpass(&plan);
+        ok = !plan.n || z.plan;
         #pragma omp for schedule(dynamic, 1)
-        for (i64 t = 0; t < s->ntiles; t++) filter_tile(s, t, u, f32, weight, w.buf, w.ia, w.ib, part);
+        for (i64 t = 0; t < s->ntiles; t++) {
+            if (!ok) continue;
+            if (f32 && float_sums) filter_tile(s, t, u, 1, weight, w.buf, w.ia, w.ib, part, &z, 1);
+            else filter_tile(s, t, u, f32, weight, w.buf, w.ia, w.ib, part, &z, 0);
+        }
+        zpass_free(&z);
         #pragma omp for
         for (i64 p = 0; p < s->n; p++) {
             double acc[12] = {0};
@@ -453,4 +786,47 @@ void fcm_filter(const Stencil *s, const i64 *particle_start, const i64 *particle
             for (int k = 0; k < 9; k++) amom[9 * p + k] = acc[3 + k];
         }
     }
+    if (plan.n) column_fft_free(&plan);
+    return ok;
+}
+
+/* xh (ncol, n/2+1) complex floats = the real FFTs of the columns x (ncol, n), or (inverse) x = the
+ * unnormalised inverse of xh: the fused solve's z transforms on their own, for tests and timings.
+ * n: fcm_fused_supported.  Returns 0 where they are not supported or memory runs out. */
+int fcm_column_fft(i64 ncol, i64 n, float *x, float *xh, int inverse, int threads) {
+#ifdef __AVX2__
+    if (!column_fft_supported(n)) return 0;
+    ColumnFFT plan;
+    if (!column_fft_init(&plan, n)) return 0;
+    int ok = 1;
+    #pragma omp parallel num_threads(threads) reduction(&& : ok)
+    {
+        ZPass z = zpass(&plan);
+        ok = z.plan != NULL;
+        i64 m = plan.half, nh = m + 1;
+        __m256 *re = z.work, *im = re + m, *xr = im + m, *xi = xr + m + 1;
+        #pragma omp for schedule(static)
+        for (i64 g = 0; g < ncol; g += 8) {
+            if (!ok) continue;
+            int lanes = ncol - g < 8 ? (int)(ncol - g) : 8;
+            float *col[8], *spec[8];
+            for (int c = 0; c < 8; c++) {
+                i64 at = g + (c < lanes ? c : 0);
+                col[c] = x + at * n;
+                spec[c] = xh + 2 * at * nh;
+            }
+            if (inverse) irfft8(&plan, (const float *const *)spec, (void *const *)col, lanes, 0, re, im, xr, xi);
+            else {
+                rfft8(&plan, (const float *const *)col, re, im, xr, xi);
+                store_spectra8(&plan, xr, xi, spec, lanes);
+            }
+        }
+        zpass_free(&z);
+    }
+    column_fft_free(&plan);
+    return ok;
+#else
+    (void)ncol; (void)n; (void)x; (void)xh; (void)inverse; (void)threads;
+    return 0;
+#endif
 }
