@@ -33,7 +33,7 @@ log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).resolve().parent / "native" / "spectral_simd.c"
 #: The headers the source includes (part of the cache key).
-HEADERS = (SOURCE.parent / "column_fft.h",)
+HEADERS = (SOURCE.parent / "column_fft.h", SOURCE.parent / "spectral_rows.h")
 FLAGS = ("-O3", "-march=native", "-fopenmp", "-shared", "-fPIC", "-std=c11")
 #: Libraries, after the source on the command line.
 LIBS = ("-lm",)

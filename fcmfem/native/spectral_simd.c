@@ -17,10 +17,13 @@
  *    that holds the tile with M ghost points below and above z: a row never wraps, the buffer
  *    stays in the core's cache, and the grid is written (spread) or read (filter) once per pass.
  *    The ghosts are folded onto (spread) or copied from (filter) their periodic images.
- *  - A row is cut into 4-point blocks aligned in the buffer (32-byte loads and stores); the
- *    Gaussian z profiles of every block are read with masked loads limited to the row's ranges
- *    (no branch per block), so the masked lanes add exact zeros and the support is exactly that
- *    of the numba kernels.  The filter keeps its sums 4-wide across a particle's rows.
+ *  - A row is cut into blocks of 4 doubles (8 floats in a single-precision solve: the same row
+ *    kernels for both types, spectral_rows.h) aligned in the buffer (32-byte loads and stores);
+ *    the Gaussian z profiles of every block are read with masked loads limited to the row's
+ *    ranges (no branch per block), so the masked lanes add exact zeros and the support is exactly
+ *    that of the numba kernels.  The filter keeps its sums vector-wide across a particle's rows.
+ *  - A single-precision solve on a power-of-two z extent transforms the tile's columns along z
+ *    in the tile (column_fft.h): the spread writes half spectra, the filter reads them.
  *  - Each grid point receives its terms in the tiles' particle order and each particle's filter
  *    sums are added tile by tile in a fixed order, so results do not depend on the thread count.
  *
@@ -105,138 +108,63 @@ static inline void row_of(const void *rows, i64 row_bytes, i64 m, i64 p, i64 ia,
 }
 
 /* ------------------------------------------------------------------------------------------ */
-/* One row: blocks of 4 window positions covering [lo, hi)                                    */
+/* One row: blocks of 4 doubles or 8 floats covering [lo, hi) (spectral_rows.h)                */
 /* ------------------------------------------------------------------------------------------ */
 
 /* Terms a spread adds: the monopole a ezm on [k0, k1), the dipole b ezd + c ezz on [d0, d1). */
 enum { TERMS_MONO = 1, TERMS_DIP = 2, TERMS_BOTH = 3 };
 
-/* col[t] += a ezm[t] (t in [k0,k1)) + b ezd[t] + c ezz[t] (t in [d0,d1)) for the 3 components
- * col, col + stride, col + 2 stride, with col = base + zoff.  terms is a constant at every call,
- * so each term set gets its own loop. */
-static inline __attribute__((always_inline)) void spread_row(
-    double *restrict base, i64 zoff, i64 stride, const double *ezm, const double *ezd, const double *ezz, i64 k0, i64 k1,
-    i64 d0, i64 d1, const double *a, const double *b, const double *c, const int terms) {
-    i64 lo = terms == TERMS_DIP ? d0 : k0, hi = terms == TERMS_DIP ? d1 : k1; /* [d0,d1) lies in [k0,k1) */
-    if (hi <= lo) return;
-#ifdef __AVX2__
-    const __m256d step = _mm256_set_pd(3.0, 2.0, 1.0, 0.0);
-    __m256d a0, a1, a2, b0, b1, b2, c0, c1, c2;
-    if (terms & TERMS_MONO) { a0 = _mm256_set1_pd(a[0]); a1 = _mm256_set1_pd(a[1]); a2 = _mm256_set1_pd(a[2]); }
-    if (terms & TERMS_DIP) {
-        b0 = _mm256_set1_pd(b[0]); b1 = _mm256_set1_pd(b[1]); b2 = _mm256_set1_pd(b[2]);
-        c0 = _mm256_set1_pd(c[0]); c1 = _mm256_set1_pd(c[1]); c2 = _mm256_set1_pd(c[2]);
-    }
-    /* Blocks aligned in the buffer (32 bytes), from the first block of the row's range to its
-     * last, every block masked: the trip count and the branches are the same for every row of a
-     * particle's range length, and a mispredicted branch costs more than a masked block.  The
-     * window position t of a block may start below 0; masked loads never touch masked lanes. */
-    __m256d lo_m = _mm256_set1_pd((double)k0), hi_m = _mm256_set1_pd((double)k1);
-    __m256d lo_d = _mm256_set1_pd((double)d0), hi_d = _mm256_set1_pd((double)d1);
-    i64 g = (zoff + lo) & ~(i64)3;
-    __m256d pos = _mm256_add_pd(_mm256_set1_pd((double)(g - zoff)), step);
-    const __m256d four = _mm256_set1_pd(4.0);
-    for (; g < zoff + hi; g += 4, pos = _mm256_add_pd(pos, four)) {
-        i64 t = g - zoff;
-        double *p0 = base + g, *p1 = p0 + stride, *p2 = p1 + stride;
-        __m256d f0 = _mm256_load_pd(p0), f1 = _mm256_load_pd(p1), f2 = _mm256_load_pd(p2);
-        if (terms & TERMS_MONO) {
-            __m256i in = _mm256_castpd_si256(_mm256_and_pd(_mm256_cmp_pd(pos, lo_m, _CMP_GE_OQ),
-                                                           _mm256_cmp_pd(pos, hi_m, _CMP_LT_OQ)));
-            __m256d u = _mm256_maskload_pd(ezm + t, in);
-            f0 = _mm256_fmadd_pd(a0, u, f0); f1 = _mm256_fmadd_pd(a1, u, f1); f2 = _mm256_fmadd_pd(a2, u, f2);
-        }
-        if (terms & TERMS_DIP) {
-            __m256i in = _mm256_castpd_si256(_mm256_and_pd(_mm256_cmp_pd(pos, lo_d, _CMP_GE_OQ),
-                                                           _mm256_cmp_pd(pos, hi_d, _CMP_LT_OQ)));
-            __m256d v = _mm256_maskload_pd(ezd + t, in), w = _mm256_maskload_pd(ezz + t, in);
-            f0 = _mm256_fmadd_pd(b0, v, _mm256_fmadd_pd(c0, w, f0));
-            f1 = _mm256_fmadd_pd(b1, v, _mm256_fmadd_pd(c1, w, f1));
-            f2 = _mm256_fmadd_pd(b2, v, _mm256_fmadd_pd(c2, w, f2));
-        }
-        _mm256_store_pd(p0, f0); _mm256_store_pd(p1, f1); _mm256_store_pd(p2, f2);
-    }
-#else
-    double *col = base + zoff;
-    for (i64 t = lo; t < hi; t++) {
-        double u = ((terms & TERMS_MONO) && t >= k0 && t < k1) ? ezm[t] : 0.0;
-        int in = (terms & TERMS_DIP) && t >= d0 && t < d1;
-        double v = in ? ezd[t] : 0.0, w = in ? ezz[t] : 0.0;
-        for (int q = 0; q < 3; q++)
-            col[t + q * stride] += ((terms & TERMS_MONO) ? a[q] * u : 0.0) + ((terms & TERMS_DIP) ? b[q] * v + c[q] * w : 0.0);
-    }
-#endif
-}
-
-/* Adds one row's terms to a particle's 12 filter sums: V_q += gm sum u_q ezm over [k0,k1),
- * A_q0 += gx sum u_q ezd, A_q1 += gy sum u_q ezd over [d0,d1), A_q2 += gd sum u_q ezz over [d0,d1)
- * (acc[0..2] = V, acc[3 + 3q + j] = A_qj).  With AVX2 the sums stay 4-wide across rows (acc is
- * 12 vectors) and are reduced once per particle and tile by filter_sums. */
+/* A filter's 12 running sums: with AVX2 4 doubles wide across a particle's rows, reduced once
+ * per particle and tile by filter_sums.  A single-precision solve (spectral.FLOAT_SUMS_ERROR)
+ * may sum its rows in float (sacc_t, 8 wide), flushed into the double sums once per x slab of the
+ * window (flush_slab), so that no float sum runs over more than one slab's rows. */
 #ifdef __AVX2__
 typedef __m256d acc_t;
+typedef __m256 sacc_t;
 #else
 typedef double acc_t;
+typedef float sacc_t;
 #endif
 
-static inline __attribute__((always_inline)) void filter_row(
-    const double *restrict base, i64 zoff, i64 stride, const double *ezm, const double *ezd, const double *ezz, i64 k0,
-    i64 k1, i64 d0, i64 d1, double gm, double gx, double gy, double gd, acc_t *acc, const int dip) {
-    i64 lo = k0 < d0 ? k0 : d0, hi = k1 > d1 ? k1 : d1;
-    if (hi <= lo) return;
+/* spread_row, filter_row: the double rows */
+#define ROW_T double
+#define ROW_NAME(x) x
+#define ROW_ACC acc_t
 #ifdef __AVX2__
-    const __m256d step = _mm256_set_pd(3.0, 2.0, 1.0, 0.0);
-    __m256d m0 = _mm256_setzero_pd(), m1 = m0, m2 = m0, s0 = m0, s1 = m0, s2 = m0, z0 = m0, z1 = m0, z2 = m0;
-    __m256d lo_m = _mm256_set1_pd((double)k0), hi_m = _mm256_set1_pd((double)k1);
-    __m256d lo_d = _mm256_set1_pd((double)d0), hi_d = _mm256_set1_pd((double)d1);
-    i64 g = (zoff + lo) & ~(i64)3;
-    __m256d pos = _mm256_add_pd(_mm256_set1_pd((double)(g - zoff)), step);
-    const __m256d four = _mm256_set1_pd(4.0);
-    for (; g < zoff + hi; g += 4, pos = _mm256_add_pd(pos, four)) { /* every block masked, as in spread_row */
-        i64 t = g - zoff;
-        const double *p0 = base + g;
-        __m256d u0 = _mm256_load_pd(p0), u1 = _mm256_load_pd(p0 + stride), u2 = _mm256_load_pd(p0 + 2 * stride);
-        __m256i in_m = _mm256_castpd_si256(_mm256_and_pd(_mm256_cmp_pd(pos, lo_m, _CMP_GE_OQ),
-                                                         _mm256_cmp_pd(pos, hi_m, _CMP_LT_OQ)));
-        __m256i in_d = _mm256_castpd_si256(_mm256_and_pd(_mm256_cmp_pd(pos, lo_d, _CMP_GE_OQ),
-                                                         _mm256_cmp_pd(pos, hi_d, _CMP_LT_OQ)));
-        __m256d e = _mm256_maskload_pd(ezm + t, in_m);
-        m0 = _mm256_fmadd_pd(u0, e, m0); m1 = _mm256_fmadd_pd(u1, e, m1); m2 = _mm256_fmadd_pd(u2, e, m2);
-        if (dip) {
-            __m256d v = _mm256_maskload_pd(ezd + t, in_d), w = _mm256_maskload_pd(ezz + t, in_d);
-            s0 = _mm256_fmadd_pd(u0, v, s0); s1 = _mm256_fmadd_pd(u1, v, s1); s2 = _mm256_fmadd_pd(u2, v, s2);
-            z0 = _mm256_fmadd_pd(u0, w, z0); z1 = _mm256_fmadd_pd(u1, w, z1); z2 = _mm256_fmadd_pd(u2, w, z2);
-        }
-    }
-    __m256d wm = _mm256_set1_pd(gm), wx = _mm256_set1_pd(gx), wy = _mm256_set1_pd(gy), wd = _mm256_set1_pd(gd);
-    __m256d ms[3] = {m0, m1, m2}, ss[3] = {s0, s1, s2}, zs[3] = {z0, z1, z2};
-    for (int q = 0; q < 3; q++) {
-        acc[q] = _mm256_fmadd_pd(wm, ms[q], acc[q]);
-        if (!dip) continue;
-        acc[3 + 3 * q] = _mm256_fmadd_pd(wx, ss[q], acc[3 + 3 * q]);
-        acc[4 + 3 * q] = _mm256_fmadd_pd(wy, ss[q], acc[4 + 3 * q]);
-        acc[5 + 3 * q] = _mm256_fmadd_pd(wd, zs[q], acc[5 + 3 * q]);
-    }
-#else
-    const double *col = base + zoff;
-    double m[3] = {0}, sd[3] = {0}, sz[3] = {0};
-    for (i64 t = lo; t < hi; t++) {
-        double e = (t >= k0 && t < k1) ? ezm[t] : 0.0;
-        int in = t >= d0 && t < d1;
-        double v = in ? ezd[t] : 0.0, w = in ? ezz[t] : 0.0;
-        for (int q = 0; q < 3; q++) {
-            double u = col[t + q * stride];
-            m[q] += u * e; sd[q] += u * v; sz[q] += u * w;
-        }
-    }
-    for (int q = 0; q < 3; q++) {
-        acc[q] += gm * m[q];
-        if (!dip) continue;
-        acc[3 + 3 * q] += gx * sd[q];
-        acc[4 + 3 * q] += gy * sd[q];
-        acc[5 + 3 * q] += gd * sz[q];
-    }
+#define V __m256d
+#define V_LANES 4
+#define V_STEP _mm256_set_pd(3.0, 2.0, 1.0, 0.0)
+#define V_SET1 _mm256_set1_pd
+#define V_ZERO _mm256_setzero_pd()
+#define V_LOAD _mm256_load_pd
+#define V_STORE _mm256_store_pd
+#define V_ADD _mm256_add_pd
+#define V_FMA _mm256_fmadd_pd
+#define V_MASKLOAD _mm256_maskload_pd
+#define V_INSIDE(p, lo, hi) \
+    _mm256_castpd_si256(_mm256_and_pd(_mm256_cmp_pd(p, lo, _CMP_GE_OQ), _mm256_cmp_pd(p, hi, _CMP_LT_OQ)))
 #endif
-}
+#include "spectral_rows.h"
+
+/* spread_row_f32, filter_row_f32: the float rows of single-precision solves, 8 lanes per vector */
+#define ROW_T float
+#define ROW_NAME(x) x##_f32
+#define ROW_ACC sacc_t
+#ifdef __AVX2__
+#define V __m256
+#define V_LANES 8
+#define V_STEP _mm256_set_ps(7.f, 6.f, 5.f, 4.f, 3.f, 2.f, 1.f, 0.f)
+#define V_SET1 _mm256_set1_ps
+#define V_ZERO _mm256_setzero_ps()
+#define V_LOAD _mm256_load_ps
+#define V_STORE _mm256_store_ps
+#define V_ADD _mm256_add_ps
+#define V_FMA _mm256_fmadd_ps
+#define V_MASKLOAD _mm256_maskload_ps
+#define V_INSIDE(p, lo, hi) \
+    _mm256_castps_si256(_mm256_and_ps(_mm256_cmp_ps(p, lo, _CMP_GE_OQ), _mm256_cmp_ps(p, hi, _CMP_LT_OQ)))
+#endif
+#include "spectral_rows.h"
 
 /* out[0..11] = the reduced filter sums acc. */
 static inline void filter_sums(const acc_t *acc, double *out) {
@@ -248,137 +176,6 @@ static inline void filter_sums(const acc_t *acc, double *out) {
         out[q] = acc[q];
 #endif
     }
-}
-
-/* ------------------------------------------------------------------------------------------ */
-/* The same rows in single precision: 8 floats per block                                      */
-/* ------------------------------------------------------------------------------------------ */
-
-/* A single-precision solve (spectral.SINGLE_PRECISION_RTOL) spreads onto and filters from float
- * grids; doing its arithmetic in float too puts 8 lanes in each vector instead of 4.  The terms
- * and their order are those of spread_row and filter_row.  A filter's row sums are weighted into
- * float accumulators (sacc_t) that are flushed into the particle's double sums once per x slab of
- * its window (flush_slab), so that no float sum runs over more than one slab's rows. */
-
-static inline __attribute__((always_inline)) void spread_row_f32(
-    float *restrict base, i64 zoff, i64 stride, const float *ezm, const float *ezd, const float *ezz, i64 k0, i64 k1,
-    i64 d0, i64 d1, const double *a, const double *b, const double *c, const int terms) {
-    i64 lo = terms == TERMS_DIP ? d0 : k0, hi = terms == TERMS_DIP ? d1 : k1;
-    if (hi <= lo) return;
-#ifdef __AVX2__
-    const __m256 step = _mm256_set_ps(7.f, 6.f, 5.f, 4.f, 3.f, 2.f, 1.f, 0.f);
-    __m256 a0, a1, a2, b0, b1, b2, c0, c1, c2;
-    if (terms & TERMS_MONO) {
-        a0 = _mm256_set1_ps((float)a[0]); a1 = _mm256_set1_ps((float)a[1]); a2 = _mm256_set1_ps((float)a[2]);
-    }
-    if (terms & TERMS_DIP) {
-        b0 = _mm256_set1_ps((float)b[0]); b1 = _mm256_set1_ps((float)b[1]); b2 = _mm256_set1_ps((float)b[2]);
-        c0 = _mm256_set1_ps((float)c[0]); c1 = _mm256_set1_ps((float)c[1]); c2 = _mm256_set1_ps((float)c[2]);
-    }
-    __m256 lo_m = _mm256_set1_ps((float)k0), hi_m = _mm256_set1_ps((float)k1);
-    __m256 lo_d = _mm256_set1_ps((float)d0), hi_d = _mm256_set1_ps((float)d1);
-    i64 g = (zoff + lo) & ~(i64)7;
-    __m256 pos = _mm256_add_ps(_mm256_set1_ps((float)(g - zoff)), step);
-    const __m256 eight = _mm256_set1_ps(8.f);
-    for (; g < zoff + hi; g += 8, pos = _mm256_add_ps(pos, eight)) { /* every block masked, as in spread_row */
-        i64 t = g - zoff;
-        float *p0 = base + g, *p1 = p0 + stride, *p2 = p1 + stride;
-        __m256 f0 = _mm256_load_ps(p0), f1 = _mm256_load_ps(p1), f2 = _mm256_load_ps(p2);
-        if (terms & TERMS_MONO) {
-            __m256i in = _mm256_castps_si256(_mm256_and_ps(_mm256_cmp_ps(pos, lo_m, _CMP_GE_OQ),
-                                                           _mm256_cmp_ps(pos, hi_m, _CMP_LT_OQ)));
-            __m256 u = _mm256_maskload_ps(ezm + t, in);
-            f0 = _mm256_fmadd_ps(a0, u, f0); f1 = _mm256_fmadd_ps(a1, u, f1); f2 = _mm256_fmadd_ps(a2, u, f2);
-        }
-        if (terms & TERMS_DIP) {
-            __m256i in = _mm256_castps_si256(_mm256_and_ps(_mm256_cmp_ps(pos, lo_d, _CMP_GE_OQ),
-                                                           _mm256_cmp_ps(pos, hi_d, _CMP_LT_OQ)));
-            __m256 v = _mm256_maskload_ps(ezd + t, in), w = _mm256_maskload_ps(ezz + t, in);
-            f0 = _mm256_fmadd_ps(b0, v, _mm256_fmadd_ps(c0, w, f0));
-            f1 = _mm256_fmadd_ps(b1, v, _mm256_fmadd_ps(c1, w, f1));
-            f2 = _mm256_fmadd_ps(b2, v, _mm256_fmadd_ps(c2, w, f2));
-        }
-        _mm256_store_ps(p0, f0); _mm256_store_ps(p1, f1); _mm256_store_ps(p2, f2);
-    }
-#else
-    float *col = base + zoff;
-    float af[3] = {(float)a[0], (float)a[1], (float)a[2]}, bf[3] = {(float)b[0], (float)b[1], (float)b[2]},
-          cf[3] = {(float)c[0], (float)c[1], (float)c[2]};
-    for (i64 t = lo; t < hi; t++) {
-        float u = ((terms & TERMS_MONO) && t >= k0 && t < k1) ? ezm[t] : 0.f;
-        int in = (terms & TERMS_DIP) && t >= d0 && t < d1;
-        float v = in ? ezd[t] : 0.f, w = in ? ezz[t] : 0.f;
-        for (int q = 0; q < 3; q++)
-            col[t + q * stride] += ((terms & TERMS_MONO) ? af[q] * u : 0.f) + ((terms & TERMS_DIP) ? bf[q] * v + cf[q] * w : 0.f);
-    }
-#endif
-}
-
-#ifdef __AVX2__
-typedef __m256 sacc_t;
-#else
-typedef float sacc_t;
-#endif
-
-/* filter_row in float: the 12 weighted row sums into sacc (laid out as acc). */
-static inline __attribute__((always_inline)) void filter_row_f32(
-    const float *restrict base, i64 zoff, i64 stride, const float *ezm, const float *ezd, const float *ezz, i64 k0,
-    i64 k1, i64 d0, i64 d1, float gm, float gx, float gy, float gd, sacc_t *sacc, const int dip) {
-    i64 lo = k0 < d0 ? k0 : d0, hi = k1 > d1 ? k1 : d1;
-    if (hi <= lo) return;
-#ifdef __AVX2__
-    const __m256 step = _mm256_set_ps(7.f, 6.f, 5.f, 4.f, 3.f, 2.f, 1.f, 0.f);
-    __m256 m0 = _mm256_setzero_ps(), m1 = m0, m2 = m0, s0 = m0, s1 = m0, s2 = m0, z0 = m0, z1 = m0, z2 = m0;
-    __m256 lo_m = _mm256_set1_ps((float)k0), hi_m = _mm256_set1_ps((float)k1);
-    __m256 lo_d = _mm256_set1_ps((float)d0), hi_d = _mm256_set1_ps((float)d1);
-    i64 g = (zoff + lo) & ~(i64)7;
-    __m256 pos = _mm256_add_ps(_mm256_set1_ps((float)(g - zoff)), step);
-    const __m256 eight = _mm256_set1_ps(8.f);
-    for (; g < zoff + hi; g += 8, pos = _mm256_add_ps(pos, eight)) {
-        i64 t = g - zoff;
-        const float *p0 = base + g;
-        __m256 u0 = _mm256_load_ps(p0), u1 = _mm256_load_ps(p0 + stride), u2 = _mm256_load_ps(p0 + 2 * stride);
-        __m256i in_m = _mm256_castps_si256(_mm256_and_ps(_mm256_cmp_ps(pos, lo_m, _CMP_GE_OQ),
-                                                         _mm256_cmp_ps(pos, hi_m, _CMP_LT_OQ)));
-        __m256i in_d = _mm256_castps_si256(_mm256_and_ps(_mm256_cmp_ps(pos, lo_d, _CMP_GE_OQ),
-                                                         _mm256_cmp_ps(pos, hi_d, _CMP_LT_OQ)));
-        __m256 e = _mm256_maskload_ps(ezm + t, in_m);
-        m0 = _mm256_fmadd_ps(u0, e, m0); m1 = _mm256_fmadd_ps(u1, e, m1); m2 = _mm256_fmadd_ps(u2, e, m2);
-        if (dip) {
-            __m256 v = _mm256_maskload_ps(ezd + t, in_d), w = _mm256_maskload_ps(ezz + t, in_d);
-            s0 = _mm256_fmadd_ps(u0, v, s0); s1 = _mm256_fmadd_ps(u1, v, s1); s2 = _mm256_fmadd_ps(u2, v, s2);
-            z0 = _mm256_fmadd_ps(u0, w, z0); z1 = _mm256_fmadd_ps(u1, w, z1); z2 = _mm256_fmadd_ps(u2, w, z2);
-        }
-    }
-    __m256 wm = _mm256_set1_ps(gm), wx = _mm256_set1_ps(gx), wy = _mm256_set1_ps(gy), wd = _mm256_set1_ps(gd);
-    __m256 ms[3] = {m0, m1, m2}, ss[3] = {s0, s1, s2}, zs[3] = {z0, z1, z2};
-    for (int q = 0; q < 3; q++) {
-        sacc[q] = _mm256_fmadd_ps(wm, ms[q], sacc[q]);
-        if (!dip) continue;
-        sacc[3 + 3 * q] = _mm256_fmadd_ps(wx, ss[q], sacc[3 + 3 * q]);
-        sacc[4 + 3 * q] = _mm256_fmadd_ps(wy, ss[q], sacc[4 + 3 * q]);
-        sacc[5 + 3 * q] = _mm256_fmadd_ps(wd, zs[q], sacc[5 + 3 * q]);
-    }
-#else
-    const float *col = base + zoff;
-    float m[3] = {0}, sd[3] = {0}, sz[3] = {0};
-    for (i64 t = lo; t < hi; t++) {
-        float e = (t >= k0 && t < k1) ? ezm[t] : 0.f;
-        int in = t >= d0 && t < d1;
-        float v = in ? ezd[t] : 0.f, w = in ? ezz[t] : 0.f;
-        for (int q = 0; q < 3; q++) {
-            float u = col[t + q * stride];
-            m[q] += u * e; sd[q] += u * v; sz[q] += u * w;
-        }
-    }
-    for (int q = 0; q < 3; q++) {
-        sacc[q] += gm * m[q];
-        if (!dip) continue;
-        sacc[3 + 3 * q] += gx * sd[q];
-        sacc[4 + 3 * q] += gy * sd[q];
-        sacc[5 + 3 * q] += gd * sz[q];
-    }
-#endif
 }
 
 /* acc += sacc (widened to double), and sacc = 0. */
