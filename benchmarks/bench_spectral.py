@@ -27,9 +27,12 @@ Tables:
      (benchmarks/fma_rate.c) plus the measured FFTs and projection, against the bare FFTs;
   6. the answers of the user's run with adaptive and with exact products against the same run
      converged to a tolerance of 1e-10 with exact products;
-  7. the z transforms fused into the tiles (``native/column_fft.h``): the column transforms alone
-     against pocketfft's z pass on the same float32 grid, a single-precision FFT pair with each,
-     and a G-only product of the user's kind with and without the fusion, alternating.
+  7. the transforms fused into the compiled kernels (``native/column_fft.h``, ``plane_fft.h``):
+     the column transforms alone against pocketfft's z pass on the same float32 grid, a
+     single-precision FFT pair with each, the plane stages against pocketfft's x-y passes with
+     the projection, the fused solve's own transforms alone, and a G-only product of the user's
+     kind fused with the plane stages, fused without them and not fused, alternating; (c) the
+     user's median adaptive solve (table 4) over the fused solve's own transforms.
 
 Every kernel time is the smallest of several repeats (the machine is shared; the minimum is the
 least disturbed); the user's run is one run, as a user would see it.  Writes
@@ -59,7 +62,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from fcmfem import defaults, spectral_native  # noqa: E402
+from fcmfem import defaults, spectral_kernels, spectral_native  # noqa: E402
 from fcmfem.spectral import SpectralBackend  # noqa: E402
 from fcmfem.spectral_fft import xy_into  # noqa: E402
 
@@ -273,13 +276,17 @@ def min_seconds(fn, repeats: int) -> float:
 
 
 def fused_table(n_grid: int, count: int, repeats: int) -> dict | None:
-    """Table 7: where the fused z transforms' saving comes from.
+    """Table 7: where the fused transforms' saving comes from.
 
     (a) The transforms alone on a (3, n, n, n) float32 grid: pocketfft's z pass (scipy's binding)
     and the column transforms, each reading and writing the whole grid; a single-precision FFT
-    pair (3 rfftn + 3 irfftn) by pocketfft and by pocketfft's x-y passes with the column z pass.
-    (b) A G-only product asked for 1e-2 (single precision, float sums, 4 sigma) of the scene, fused
-    and not, alternating: phases, minimum over repeats.
+    pair (3 rfftn + 3 irfftn) by pocketfft and by pocketfft's x-y passes with the column z pass;
+    pocketfft's x-y passes both ways with the numba projection between them, against the plane
+    stages (``native/plane_fft.h``) doing the same; and the fused solve's transforms and
+    projection alone (column z, plane stages, column z back).
+    (b) A G-only product asked for 1e-2 (single precision, float sums, 4 sigma) of the scene: fused
+    with the plane stages, fused with pocketfft's x-y passes, and not fused, alternating: phases,
+    minimum over repeats.
     """
     if not spectral_native.fused_supported(n_grid):
         print("\n7. fused z transforms: not supported by this build (AVX2) or grid, skipped")
@@ -290,11 +297,29 @@ def fused_table(n_grid: int, count: int, repeats: int) -> dict | None:
     x = np.random.default_rng(0).standard_normal((3, n_grid, n_grid, n_grid)).astype(np.float32)
     xh = np.zeros((3, n_grid, n_grid, nh), np.complex64)
     cols, spec = x.reshape(-1, n_grid), xh.reshape(-1, nh)
-    print(f"\n7. fused z transforms, {n_grid}^3 float32 grid, min of {3 * repeats}: (a) the transforms alone")
+    k = SpectralBackend([float(n_grid)] * 3, 1.0, (n_grid,) * 3, time_fft=False).projection_wavenumbers(True)
+    planes = spectral_native.plane_supported(n_grid, n_grid)
+
+    def pocket_xy_project():
+        xy_into(xh, xh, True, w)
+        spectral_kernels.project(xh, *k)
+        xy_into(xh, xh, False, w)
+
+    def plane_stages():
+        for stage in spectral_native.PLANE_STAGES:
+            spectral_native.plane_fft(xh, stage, k, w)
+
+    def own_pair():
+        spectral_native.column_fft(cols, spec, False, w)
+        plane_stages()
+        spectral_native.column_fft(cols, spec, True, w)
+
+    print(f"\n7. fused transforms, {n_grid}^3 float32 grid, min of {3 * repeats}: (a) the transforms alone")
     print(f"{'workers':>7} {'pocket_z_fwd':>12} {'column_z_fwd':>12} {'pocket_z_inv':>12} {'column_z_inv':>12} "
-          f"{'pair_pocket':>11} {'pair_xy+col':>11}")
+          f"{'pair_pocket':>11} {'pair_xy+col':>11} {'xy+proj_pkt':>11} {'plane_stages':>12} {'own_pair':>9}")
     alone = []
     for w in WORKERS:
+        numba.set_num_threads(min(w, numba.config.NUMBA_NUM_THREADS))
         t = {
             "pocketfft_z_forward_s": lambda: pocket.r2c(x, (3,), True, 0, xh, w),
             "column_z_forward_s": lambda: spectral_native.column_fft(cols, spec, False, w),
@@ -305,36 +330,43 @@ def fused_table(n_grid: int, count: int, repeats: int) -> dict | None:
             "pair_xy_column_s": lambda: (spectral_native.column_fft(cols, spec, False, w),
                                          xy_into(xh, xh, True, w), xy_into(xh, xh, False, w),
                                          spectral_native.column_fft(cols, spec, True, w)),
+            "xy_project_pocketfft_s": pocket_xy_project,
         }
-        row = {"workers": w, **{k: min_seconds(fn, 3 * repeats) for k, fn in t.items()}}
+        if planes:
+            t.update(plane_stages_s=plane_stages, pair_own_s=own_pair)
+        row = {"workers": w, **{key: min_seconds(fn, 3 * repeats) for key, fn in t.items()}}
         alone.append(row)
-        print(f"{w:>7} " + " ".join(f"{row[k]:>12.4f}" for k in list(t)[:4])
-              + f" {row['pair_pocketfft_s']:>11.4f} {row['pair_xy_column_s']:>11.4f}")
+        print(f"{w:>7} " + " ".join(f"{row[key]:>12.4f}" for key in list(t)[:4])
+              + f" {row['pair_pocketfft_s']:>11.4f} {row['pair_xy_column_s']:>11.4f}"
+              + f" {row['xy_project_pocketfft_s']:>11.4f}"
+              + (f" {row['plane_stages_s']:>12.4f} {row['pair_own_s']:>9.4f}" if planes else ""))
     side, radius, pos, _, dipole = scene(n_grid, count)
     radii = np.full(count, radius)
-    print("(b) a G-only product asked for 1e-2, fused and not (phases, min over repeats)")
-    print(f"{'workers':>7} {'fused':>5} " + " ".join(f"{k:>8}" for k in PHASES) + f" {'total':>8}")
+    print("(b) a G-only product asked for 1e-2: fused with the plane stages, fused with pocketfft's x-y passes,"
+          " not fused (phases, min over repeats; with the plane stages the projection phase holds the x passes)")
+    print(f"{'workers':>7} {'fused':>5} {'planes':>6} " + " ".join(f"{key:>8}" for key in PHASES) + f" {'total':>8}")
+    variants = [(True, True)] * planes + [(True, False), (False, False)]
     products = []
     for w in WORKERS:
         bes = {}
-        for fused in (True, False):
+        for fused, xy in variants:
             be = SpectralBackend([side] * 3, 1.0, (n_grid,) * 3, workers=w, time_fft=False)
-            be.fused = fused
+            be.fused, be.fused_xy = fused, xy
             be.solve(pos, radii, None, dipole, rtol=1e-2)  # stencils and their level built
-            bes[fused] = be
-        best = {True: {}, False: {}}
+            bes[fused, xy] = be
+        best = {v: {} for v in variants}
         for _ in range(repeats):
-            for fused, be in bes.items():
+            for v, be in bes.items():
                 be.solve(pos, radii, None, dipole, rtol=1e-2)
                 for key, value in be.timings.as_dict().items():
-                    best[fused][key] = min(best[fused].get(key, math.inf), value)
-        for fused in (True, False):
-            b = best[fused]
-            b["total"] = sum(b[k] for k in PHASES)
-            print(f"{w:>7} {'yes' if fused else 'no':>5} " + " ".join(f"{b[k]:>8.4f}" for k in PHASES)
-                  + f" {b['total']:>8.4f}")
-            products.append({"workers": w, "fused": fused, "phases_s": b,
-                             "precision_solves": dict(bes[fused].precision_solves)})
+                    best[v][key] = min(best[v].get(key, math.inf), value)
+        for v in variants:
+            b = best[v]
+            b["total"] = sum(b[key] for key in PHASES)
+            print(f"{w:>7} {'yes' if v[0] else 'no':>5} {'yes' if v[1] else 'no':>6} "
+                  + " ".join(f"{b[key]:>8.4f}" for key in PHASES) + f" {b['total']:>8.4f}")
+            products.append({"workers": w, "fused": v[0], "planes": v[1], "phases_s": b,
+                             "precision_solves": dict(bes[v].precision_solves)})
     return {"alone": alone, "products": products}
 
 
@@ -370,6 +402,29 @@ def grid_error_table(n_grid: int, count: int) -> list[dict]:
 #: FMA instructions (4 doubles) per 4-point block: the G-only spread adds b ezd + c ezz to 3
 #: components (6), the filter sums u ezm, u ezd, u ezz for 3 components (9).
 SPREAD_G_FMA, FILTER_FMA = 6, 9
+
+
+def own_transforms_yardstick(runs: list[dict], fused: dict | None) -> list[dict]:
+    """Table 7c: the user's adaptive solve (median run, table 4) over the fused solve's own transforms
+    and projection alone (table 7a, ``pair_own_s``): what spreading, filtering, stencils and the
+    rest add to the fastest transforms the package has, where the issue's yardstick is pocketfft's
+    double-precision FFTs."""
+    if not fused or "pair_own_s" not in fused["alone"][0]:
+        return []
+    print("(c) the user's adaptive solve (median of its runs, table 4) over the fused transforms and projection alone")
+    print(f"{'workers':>7} {'per_solve':>9} {'own_pair':>9} {'ratio':>6}")
+    rows = []
+    for alone in fused["alone"]:
+        w = alone["workers"]
+        per = sorted(r["per_solve_s"] for r in runs if r["workers"] == w and r["kernels"] == "native"
+                     and r["products"] == "adaptive")
+        if not per:
+            continue
+        median = per[len(per) // 2]
+        rows.append({"workers": w, "median_per_solve_s": median, "pair_own_s": alone["pair_own_s"],
+                     "ratio": median / alone["pair_own_s"]})
+        print(f"{w:>7} {median:>9.4f} {alone['pair_own_s']:>9.4f} {rows[-1]['ratio']:>6.2f}")
+    return rows
 
 
 def floor_table(phases: list[dict], points: float, out_dir: Path) -> dict | None:
@@ -472,6 +527,7 @@ def main() -> None:
     }
     data["products_accuracy"] = products_accuracy(n_grid, data["user_runs"], args.out)
     data["fused"] = fused_table(n_grid, count, repeats)
+    data["own_transforms"] = own_transforms_yardstick(data["user_runs"], data["fused"])
     default = next(r for r in data["accuracy"] if r["truncation"] == defaults.TRUNCATION and r["dipole_truncation"] is None)
     data["floor"] = floor_table(data["phases"], default["points_per_particle"] * count, args.out)
     print(f"\nbenchmark wall time {time.perf_counter() - t0:.0f} s")

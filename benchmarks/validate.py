@@ -260,6 +260,11 @@ def spectral_cost_rows(d: dict) -> list[dict]:
                        r["user_ratio"], 1.5, "<= 1.5 (the issue's target)", r["user_ratio"] <= 1.5,
                        (f"over its own FFT phases {r['own_fft_ratio']:.2f}x; " if "own_fft_ratio" in r else "")
                        + "the machine's speed drifts +-30% between the bare-FFT timing and the solves: docs/spectral.md"))
+    for r in d.get("own_transforms", []):
+        out.append(row(f"spectral solve (median user run) / the fused solve's own transforms and projection alone, "
+                       f"{d['grid']}^3, {r['workers']} worker(s)", "column z + plane stages + column z back, same "
+                       "benchmark (bench_spectral table 7c)", r["ratio"], None,
+                       "reported: what the solve adds to the package's fastest transforms", None))
     acc = {r["products"]: r for r in d.get("products_accuracy", [])}
     if "adaptive" in acc and "exact" in acc:
         for q in ("V", "Omega", "S"):

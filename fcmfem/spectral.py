@@ -236,6 +236,37 @@ def warm_kernels() -> None:
 # ----------------------------------------------------------------------------------------------
 
 
+def transform_and_project(grid: np.ndarray, fh: np.ndarray, u: np.ndarray, k: tuple, fused: str, workers: int,
+                          threads: int) -> tuple[float, float]:
+    """The forward transforms, the projection u_hat = (I - k k/k^2) f_hat / (mu k^2) (eq 2-10) and the
+    inverse transforms of one solve; returns the clock (``time.perf_counter``) after the first two.
+
+    fused "none": grid (3,nx,ny,nz) -> fh (3,nx,ny,nz//2+1) -> u (3,nx,ny,nz) by pocketfft; "z": fh
+    holds z spectra (the tiles did the z transforms) and pocketfft does the x-y passes in place;
+    "planes": the compiled plane stages do those and the projection (``spectral_native.plane_fft``;
+    the x passes are timed with the projection).  k: ``SpectralBackend.projection_wavenumbers``.
+    """
+    if fused == "planes":
+        spectral_native.plane_fft(fh, "forward_y", k, threads)
+    elif fused == "z":
+        xy_into(fh, fh, True, workers)
+    else:
+        rfftn_into(grid, fh, workers)
+    t_forward = time.perf_counter()
+    if fused == "planes":
+        spectral_native.plane_fft(fh, "x_project", k, threads)
+    else:
+        spectral_kernels.project(fh, *k)
+    t_project = time.perf_counter()
+    if fused == "planes":
+        spectral_native.plane_fft(fh, "inverse_y", k, threads)
+    elif fused == "z":
+        xy_into(fh, fh, False, workers)  # fh: the z spectra of u
+    else:
+        irfftn_into(fh, u, workers)
+    return t_forward, t_project
+
+
 class SpectralBackend:
     """Triply periodic FFT Stokes solver implementing :class:`fcmfem.mobility.StokesBackend`.
 
@@ -260,7 +291,9 @@ class SpectralBackend:
     The grid, wavenumbers and buffers are built once, the stencils once per configuration;
     each :meth:`solve` spreads, transforms, projects, transforms back and filters.  Attribute
     ``fused``: single-precision solves do their z transforms in the compiled kernels' tiles
-    (AVX2, nz a power of two from 16; set it False to compare).
+    (AVX2, nz a power of two from 16; set it False to compare); ``fused_xy``: such solves run
+    their x and y passes and the projection in the compiled kernels too (``native/plane_fft.h``;
+    nx and ny powers of two from 8; set it False to run them in pocketfft and numba).
     """
 
     def __init__(
@@ -313,6 +346,8 @@ class SpectralBackend:
         self._last: _LastSolve | None = None
         #: single-precision solves transform along z in the compiled kernels' tiles
         self.fused = self.native and spectral_native.fused_supported(self.grid[2])
+        #: fused solves run their x and y passes and the projection in the compiled kernels too
+        self.fused_xy = self.fused and spectral_native.plane_supported(nx, ny)
         self.precision_solves = {p: 0 for p in PRECISION_ERROR}
         self._stencils: Stencils | None = None
         self.solves = 0
@@ -376,18 +411,9 @@ class SpectralBackend:
         else:
             self.spread_to_grid(st, f_arr, gs, use_f, use_g, out=grid)
         t3 = time.perf_counter()
-        if fused:
-            xy_into(fh, fh, True, self.workers)
-        else:
-            rfftn_into(grid, fh, self.workers)
-        t4 = time.perf_counter()
-        kx, ky, kz, inv_k2, inv_mu = self._wavenumbers(single)
-        spectral_kernels.project(fh, kx, ky, kz, inv_k2, inv_mu)
-        t5 = time.perf_counter()
-        if fused:
-            xy_into(fh, fh, False, self.workers)  # fh: the z spectra of u
-        else:
-            irfftn_into(fh, u, self.workers)
+        mode = "planes" if fused and self.fused_xy else "z" if fused else "none"
+        t4, t5 = transform_and_project(grid, fh, u, self.projection_wavenumbers(single), mode, self.workers,
+                                       self.threads)
         self._last = _LastSolve(None if fused else grid, fh, None if fused else u, fused, (st, f_arr, gs, use_f, use_g))
         t6 = time.perf_counter()
         if fused:
@@ -415,7 +441,8 @@ class SpectralBackend:
 
         ``mean_timings_s`` are the phases averaged over this backend's solves (the stencils
         phase counts only the solves that rebuilt them; a fused solve's z transforms are in its
-        spread and filter phases); ``bare_fft_s`` the 3 forward + 3 inverse FFTs alone, timed at
+        spread and filter phases, and with ``fused_xy`` its x transforms in its projection phase,
+        which leaves the y passes as its FFT phases); ``bare_fft_s`` the 3 forward + 3 inverse FFTs alone, timed at
         construction; ``solve_over_bare_fft`` their ratio.
         ``solve_over_own_fft`` is the mean solve over the mean of its own FFT phases (the same
         six transforms, timed inside the same solves): on a machine whose speed drifts between
@@ -437,6 +464,7 @@ class SpectralBackend:
             "truncation_solves": dict(self.truncation_solves),
             "precision_solves": dict(self.precision_solves),
             "fused_z_transforms": self.fused,
+            "fused_xy_transforms": self.fused_xy,
             "workers": self.workers,
             "kernels": "native" if self.native else "numba",
             "solves": self.solves,
@@ -486,9 +514,10 @@ class SpectralBackend:
         uh /= self.grid[0] * self.grid[1]
         return uh
 
-    def _wavenumbers(self, single: bool) -> tuple:
-        """kx, ky, kz, 1/k^2 and 1/mu of the projection, in float32 for a single-precision solve
-        (mixed with float64 the projection ran 20% slower than in double)."""
+    def projection_wavenumbers(self, single: bool) -> tuple:
+        """kx (nx,), ky (ny,), kz (nz//2+1,), 1/k^2 (nx,ny,nz//2+1) and 1/mu of the projection
+        (``spectral_kernels.project``, ``spectral_native.plane_fft``), in float32 for a
+        single-precision solve (mixed with float64 the projection ran 20% slower than in double)."""
         if not single:
             return self._kx, self._ky, self._kz, self._inv_k2, 1.0 / self.viscosity
         if self._k32 is None:

@@ -33,12 +33,12 @@ log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).resolve().parent / "native" / "spectral_simd.c"
 #: The headers the source includes (part of the cache key).
-HEADERS = (SOURCE.parent / "column_fft.h", SOURCE.parent / "spectral_rows.h")
+HEADERS = tuple(SOURCE.parent / h for h in ("column_fft.h", "plane_fft.h", "spectral_rows.h"))
 FLAGS = ("-O3", "-march=native", "-fopenmp", "-shared", "-fPIC", "-std=c11")
 #: Libraries, after the source on the command line.
 LIBS = ("-lm",)
 #: The interface version the source declares (``fcm_native_version``).
-VERSION = 10
+VERSION = 11
 
 _P = ctypes.c_void_p
 _I = ctypes.c_int64
@@ -129,6 +129,10 @@ def _load() -> ctypes.CDLL:
     lib.fcm_fused_supported.restype = c_int
     lib.fcm_column_fft.argtypes = [_I, _I, _P, _P, c_int, c_int]
     lib.fcm_column_fft.restype = c_int
+    lib.fcm_plane_fft.argtypes = [_P, _I, _I, _I, _P, _P, _P, _P, ctypes.c_float, c_int, c_int]
+    lib.fcm_plane_fft.restype = c_int
+    lib.fcm_plane_supported.argtypes = [_I]
+    lib.fcm_plane_supported.restype = c_int
     return lib
 
 
@@ -240,6 +244,36 @@ def column_fft(x: np.ndarray, xh: np.ndarray, inverse: bool = False, threads: in
     if not fused_supported(n) or not library().fcm_column_fft(x.size // n, n, _ptr(x), _ptr(xh), int(inverse),
                                                              int(threads)):
         raise ValueError(f"the column transforms do not take n = {n} here (powers of two from 16, AVX2)")
+
+
+def plane_supported(nx: int, ny: int) -> bool:
+    """Whether the kernels run the x and y passes of fused solves on nx x ny planes (powers of two from 8)."""
+    lib = library()
+    return lib is not None and bool(lib.fcm_plane_supported(int(nx))) and bool(lib.fcm_plane_supported(int(ny)))
+
+
+#: The stages of ``plane_fft``, in the order a solve runs them.
+PLANE_STAGES = ("forward_y", "x_project", "inverse_y")
+
+
+def plane_fft(fh: np.ndarray, stage: str, k: tuple, threads: int) -> None:
+    """In place on fh (3,nx,ny,nz/2+1) complex64, z spectra (``native/plane_fft.h``): the stage of a
+    fused solve's x and y passes, unnormalised as pocketfft's c2c.  "forward_y": the y transforms;
+    "x_project": the x transforms, the projection of ``spectral_kernels.project`` with
+    k = (kx (nx), ky (ny), kz (nzh), inv_k2 (nx,ny,nzh), inv_mu), all float32, and the inverse x
+    transforms; "inverse_y": the inverse y transforms."""
+    if not fh.flags.c_contiguous or fh.dtype != np.complex64 or fh.ndim != 4 or fh.shape[0] != 3:
+        raise ValueError("z spectra must be C-contiguous complex64 (3, nx, ny, nz/2+1)")
+    nx, ny, nzh = fh.shape[1:]
+    if not plane_supported(nx, ny):
+        raise ValueError(f"the plane transforms do not take {nx} x {ny} here (powers of two from 8, AVX2)")
+    kx, ky, kz, inv_k2, inv_mu = k
+    arrays = [np.ascontiguousarray(a, dtype=np.float32) for a in (kx, ky, kz, inv_k2)]
+    if [a.shape for a in arrays] != [(nx,), (ny,), (nzh,), (nx, ny, nzh)]:
+        raise ValueError("wavenumbers do not match the spectra")
+    if not library().fcm_plane_fft(_ptr(fh), nx, ny, nzh, *(_ptr(a) for a in arrays), float(inv_mu),
+                                   PLANE_STAGES.index(stage), int(threads)):
+        raise MemoryError("the plane transforms could not allocate their scratch")
 
 
 def _grid_is_f32(a: np.ndarray) -> int:

@@ -42,11 +42,12 @@
 #endif
 
 #include "column_fft.h"
+#include "plane_fft.h"
 
 typedef int64_t i64;
 
 /* Version of this file's interface; the Python loader checks it. */
-int fcm_native_version(void) { return 10; }
+int fcm_native_version(void) { return 11; }
 
 /* Read-only inputs shared by spread and filter; all arrays C-contiguous, particles in kernel order. */
 typedef struct {
@@ -624,6 +625,51 @@ int fcm_column_fft(i64 ncol, i64 n, float *x, float *xh, int inverse, int thread
     return ok;
 #else
     (void)ncol; (void)n; (void)x; (void)xh; (void)inverse; (void)threads;
+    return 0;
+#endif
+}
+
+/* The x and y passes of a fused solve on its z spectra fh (3,nx,ny,nzh) of complex floats, in place
+ * (plane_fft.h): stage 0 the forward y transforms, 1 the forward x transforms, the projection with
+ * kx (nx), ky (ny), kz (nzh), inv_k2 (nx,ny,nzh) and inv_mu, and the inverse x transforms, 2 the
+ * inverse y transforms; unnormalised.  nx, ny: fcm_plane_supported.  Returns 0 where they are not
+ * supported or memory runs out. */
+int fcm_plane_fft(float *fh, i64 nx, i64 ny, i64 nzh, const float *kx, const float *ky, const float *kz,
+                  const float *inv_k2, float inv_mu, int stage, int threads) {
+#ifdef __AVX2__
+    if (!plane_fft_supported(nx) || !plane_fft_supported(ny) || stage < 0 || stage > 2) return 0;
+    ColumnFFT plan;
+    if (!plane_fft_init(&plan, stage == 1 ? nx : ny)) return 0;
+    int ok = 1;
+    #pragma omp parallel num_threads(threads) reduction(&& : ok)
+    {
+        __m256 *work = aligned_alloc(32, 32 * (size_t)(stage == 1 ? 6 * nx : 2 * ny));
+        ok = work != NULL;
+        if (stage == 1) {
+            #pragma omp for schedule(static)
+            for (i64 y = 0; y < ny; y++)
+                if (ok) x_project(fh, y, nx, ny, nzh, &plan, kx, ky, kz, inv_k2, inv_mu, work);
+        } else {
+            #pragma omp for schedule(static)
+            for (i64 slab = 0; slab < 3 * nx; slab++)
+                if (ok) y_pass(fh, slab, ny, nzh, &plan, stage == 0 ? -1 : 1, work, work + ny);
+        }
+        free(work);
+    }
+    column_fft_free(&plan);
+    return ok;
+#else
+    (void)fh; (void)nx; (void)ny; (void)nzh; (void)kx; (void)ky; (void)kz; (void)inv_k2; (void)inv_mu;
+    (void)stage; (void)threads;
+    return 0;
+#endif
+}
+
+int fcm_plane_supported(i64 n) {
+#ifdef __AVX2__
+    return plane_fft_supported(n);
+#else
+    (void)n;
     return 0;
 #endif
 }
