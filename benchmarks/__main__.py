@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-SCRIPTS = ["bench_neighbours.py", "bench_spectral.py", "bench_dps.py", "bench_fem_solver.py", "bench_fem_dynamics.py",
+SCRIPTS = ["bench_neighbours.py", "bench_spectral.py", "bench_levels.py", "bench_dps.py", "bench_fem_solver.py", "bench_fem_dynamics.py",
            "compare_backends.py", "static_suspensions.py", "pair_trajectories.py"]
 
 

@@ -7,7 +7,10 @@ cloud, taylor-couette), two runs through the scene route:
    model (as the demo names it, at the reference resolution auto itself uses: spectral at
    sigma/dx = 1.5 for periodic boxes, the scene's mesh otherwise) and with ``model.auto = true``
    at the requested accuracy; the largest particle velocity difference over the RMS velocity
-   without the imposed flow must be within the accuracy;
+   without the imposed flow must be within the accuracy.
+   Auto decides from its pilot's timings, so the timed run below may choose otherwise: its
+   choice is then solved too, fixed, on the same configuration, and the row's error is the
+   larger of the two;
 2. cost: the demo's own dynamic run (at most ``STEPS`` of its steps; ``--smoke`` sizes with
    ``--quick``) with and without auto: whole ``run_scene`` wall time each (auto's includes its
    pilot, which longer runs amortise) and the stepping time per step.
@@ -74,6 +77,14 @@ def reference_table(table: dict) -> dict:
     return t
 
 
+def with_choice(table: dict, record: dict) -> dict:
+    """The scene with the model and solver an auto run chose (its results.json ``model.auto``), fixed."""
+    t = copy.deepcopy(table)
+    t.setdefault("model", {})["dipole"] = record["model"]["dipole"]
+    t.setdefault("solver", {}).update({k: v for k, v in record["solver"].items() if v is not None})
+    return t
+
+
 def static(table: dict) -> dict:
     t = copy.deepcopy(table)
     t["time"] = {**t.get("time", {}), "steps": 0}
@@ -114,7 +125,15 @@ def main(argv=None) -> int:
             full_d, t_full, _ = run(dyn, Path(tmp) / name / "full")
             auto_d, t_auto, _ = run(with_auto(dyn, args.accuracy), Path(tmp) / name / "auto")
             rec = auto_d["model"]["auto"]
-            rows.append({"demo": name, "accuracy": args.accuracy, "error": err, "passed": err <= args.accuracy,
+            # auto decides per run from its pilot's timings, so the timed run may choose otherwise
+            # than the static one: its choice is checked too, fixed, on the same configuration
+            timed_err = err
+            if rec["chosen"] != auto_s["model"]["auto"]["chosen"]:
+                fixed, _, _ = run(static(with_choice(table, rec)), Path(tmp) / name / "choice-static")
+                timed_err = relative_error(disturbance(fixed, sc), disturbance(full_s, sc))
+            rows.append({"demo": name, "accuracy": args.accuracy, "error": max(err, timed_err),
+                         "passed": max(err, timed_err) <= args.accuracy, "static_error": err,
+                         "timed_choice_error": timed_err, "accuracy_chosen": auto_s["model"]["auto"]["chosen"],
                          "chosen": rec["chosen"], "pilot_s": rec["pilot_s"], "full_s": t_full, "auto_s": t_auto,
                          "speedup": t_full / t_auto, "steps": full_d["timing"].get("steps"),
                          "full_step_s": full_d["timing"]["solve_s"] / max(1, full_d["timing"]["steps"]),
@@ -122,7 +141,10 @@ def main(argv=None) -> int:
             r = rows[-1]
             print(f"{name:20s} error {err:.2e} ({'ok' if err <= args.accuracy else 'FAIL'}), full {t_full:.1f} s, "
                   f"auto {t_auto:.1f} s (pilot {rec['pilot_s']:.1f} s), per step {r['full_step_s']:.3g} -> "
-                  f"{r['auto_step_s']:.3g} s: {rec['chosen']}", flush=True)
+                  f"{r['auto_step_s']:.3g} s: {rec['chosen']}"
+                  + ("" if r["accuracy_chosen"] == rec["chosen"] else
+                     f" (static run: {r['accuracy_chosen']}, error {err:.2e}; the timed run's choice {timed_err:.2e})"),
+                  flush=True)
     data = {"command": "benchmarks/auto_study.py" + (" --quick" if args.quick else ""),
             "machine": f"{platform.node()} ({platform.machine()})", "date": time.strftime("%Y-%m-%d"), "rows": rows}
     if not args.quick:

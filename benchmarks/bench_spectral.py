@@ -218,7 +218,7 @@ def user_runs(n_grid: int, out_root: Path) -> list[dict]:
                "user_ratio": per_solve / solver["bare_fft_s"], "backend_ratio": solver["solve_over_bare_fft"],
                "own_fft_ratio": per_solve / (mean["forward_fft"] + mean["inverse_fft"]),
                "truncation_solves": solver["truncation_solves"], "precision_solves": solver["precision_solves"],
-               "out": str(out)}
+               "fused_xy": bool(solver.get("fused_xy_transforms")), "out": str(out)}
         levels = " ".join(f"{k}:{v}" for k, v in row["truncation_solves"].items())
         print(f"{row['kernels']:>7} {products:>8} {workers:>7} {row['particles']:>5} {row['solves']:>6} "
               f"{row['solve_s']:>8.3f} {per_solve:>9.4f} {row['backend_mean_s']:>8.4f} {row['bare_fft_s']:>8.4f} "
@@ -470,6 +470,11 @@ def median_runs(runs: list[dict]) -> list[dict]:
     return out
 
 
+#: What the phases of a solve with fused z and x-y transforms hold.
+FUSED_PHASE_LABELS = {"spread": "spread + z FFTs", "forward_fft": "y FFTs", "project": "x FFTs, projection, x FFTs",
+                      "inverse_fft": "inverse y FFTs", "filter": "inverse z FFTs + filter"}
+
+
 def chart(runs: list[dict], path: Path) -> None:
     """Mean phases of a user's solve (median run), stacked per worker count, with the bare FFTs beside."""
     runs = median_runs(runs)
@@ -482,13 +487,15 @@ def chart(runs: list[dict], path: Path) -> None:
     x = np.arange(len(runs))
     bottom = np.zeros(len(runs))
     colours = plt.get_cmap("tab10").colors
+    # a fused solve's phases hold other transforms than their names say (docs/spectral.md)
+    labels = FUSED_PHASE_LABELS if all(r.get("fused_xy") for r in runs) else {}
     for k, phase in enumerate(PHASES):
         vals = np.array([r["mean_timings_s"][phase] for r in runs])
-        ax.bar(x - 0.18, vals, 0.34, bottom=bottom, label=phase, color=colours[k])
+        ax.bar(x - 0.18, vals, 0.34, bottom=bottom, label=labels.get(phase, phase), color=colours[k])
         bottom += vals
     outside = np.array([r["per_solve_s"] - r["backend_mean_s"] for r in runs])
     ax.bar(x - 0.18, np.maximum(outside, 0.0), 0.34, bottom=bottom, label="outside the backend", color="0.8")
-    ax.bar(x + 0.18, [r["bare_fft_s"] for r in runs], 0.34, color="k", label="bare FFTs")
+    ax.bar(x + 0.18, [r["bare_fft_s"] for r in runs], 0.34, color="k", label="bare FFTs (pocketfft, double)")
     for xi, r in zip(x, runs):
         ax.text(xi - 0.18, r["per_solve_s"], f"{r['user_ratio']:.2f}x", ha="center", va="bottom", fontsize=8)
     ax.set_xticks(x, [f"{r['workers']} worker{'s' if r['workers'] > 1 else ''}" for r in runs])

@@ -277,9 +277,16 @@ def spectral_cost_rows(d: dict) -> list[dict]:
 
 
 def auto_rows(d: dict) -> list[dict]:
+    def chose(r: dict) -> str:
+        static = r.get("accuracy_chosen", r["chosen"])
+        if static == r["chosen"]:
+            return f"chose {static}"
+        return (f"chose {static} (error {r.get('static_error', r['error']):.2g}), {r['chosen']} in the timed run "
+                f"(its cost; error {r.get('timed_choice_error', r['error']):.2g})")
+
     return [row(f"model.auto on the {r['demo']} demo: velocity error against the full model", "the full model at "
                 "the reference resolution, separate run", r["error"], 0.0, f"<= {r['accuracy']:g}", r["passed"],
-                f"chose {r['chosen']}; {r['full_step_s']:.3g} -> {r['auto_step_s']:.3g} s per step, run "
+                f"{chose(r)}; {r['full_step_s']:.3g} -> {r['auto_step_s']:.3g} s per step, run "
                 f"{r['full_s']:.1f} -> {r['auto_s']:.1f} s with the pilot") for r in d["rows"]]
 
 

@@ -59,6 +59,7 @@ mode of the Gaussian's exp(-k^2 sigma^2) - 1), Omega 8 pi mu a^3 / T = 1 - (4 pi
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from dataclasses import dataclass, fields
@@ -331,6 +332,7 @@ class SpectralBackend:
             raise RuntimeError("the compiled spectral kernels were asked for but cannot be built (see the log)")
         self.native = spectral_native.available() if native is None else bool(native)
         self._scratch = spectral_native.Scratch() if self.native else None
+        self._level_rows = functools.partial(spectral_native.level_rows, threads=self.threads) if self.native else None
         self.spacing = self.size / np.asarray(self.grid)
         nx, ny, nz = self.grid
         self._kx = 2.0 * np.pi * np.fft.fftfreq(nx, d=self.spacing[0])
@@ -390,7 +392,7 @@ class SpectralBackend:
         single = precision != "double"
         if level < self.truncation:
             rebuilt = rebuilt or level not in st.levels
-            st = st.at(level)
+            st = st.at(level, fill=self._level_rows)
         key = f"{level:g}"
         self.truncation_solves[key] = self.truncation_solves.get(key, 0) + 1
         grid, fh, u = self._work_arrays(single)

@@ -33,12 +33,12 @@ log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).resolve().parent / "native" / "spectral_simd.c"
 #: The headers the source includes (part of the cache key).
-HEADERS = tuple(SOURCE.parent / h for h in ("column_fft.h", "plane_fft.h", "spectral_rows.h"))
+HEADERS = tuple(SOURCE.parent / h for h in ("column_fft.h", "plane_fft.h", "spectral_rows.h", "stencil_rows.h"))
 FLAGS = ("-O3", "-march=native", "-fopenmp", "-shared", "-fPIC", "-std=c11")
 #: Libraries, after the source on the command line.
 LIBS = ("-lm",)
 #: The interface version the source declares (``fcm_native_version``).
-VERSION = 11
+VERSION = 12
 
 _P = ctypes.c_void_p
 _I = ctypes.c_int64
@@ -133,6 +133,8 @@ def _load() -> ctypes.CDLL:
     lib.fcm_plane_fft.restype = c_int
     lib.fcm_plane_supported.argtypes = [_I]
     lib.fcm_plane_supported.restype = c_int
+    lib.fcm_level_rows.argtypes = [sp, _P, _P, _P, ctypes.c_double, _P, _P, c_int]
+    lib.fcm_level_rows.restype = None
     return lib
 
 
@@ -244,6 +246,21 @@ def column_fft(x: np.ndarray, xh: np.ndarray, inverse: bool = False, threads: in
     if not fused_supported(n) or not library().fcm_column_fft(x.size // n, n, _ptr(x), _ptr(xh), int(inverse),
                                                              int(threads)):
         raise ValueError(f"the column transforms do not take n = {n} here (powers of two from 16, AVX2)")
+
+
+def level_rows(st: Stencils, cut: np.ndarray, cut_d: np.ndarray, rows: np.ndarray, span: np.ndarray,
+               threads: int) -> None:
+    """``spectral_kernels.level_rows`` in C (``native/stencil_rows.h``), bitwise the same table: rows
+    (N,M,M,4) (zeroed) and span (N,2,2) of the balls cut (N,), cut_d (N,) in the windows of st."""
+    if rows.shape != st.rows.shape or rows.dtype != st.rows.dtype or span.shape != st.span.shape:
+        raise ValueError("the level's arrays must have the shapes and types of the stencils' own")
+    if not (rows.flags.c_contiguous and span.flags.c_contiguous and span.dtype == np.int64):
+        raise ValueError("level arrays must be C-contiguous (span int64)")
+    cut, cut_d = (np.ascontiguousarray(np.broadcast_to(c, (st.n,)), dtype=float) for c in (cut, cut_d))
+    pos = np.ascontiguousarray(st.pos, dtype=float)
+    s = stencil_struct(st, (1, 1, 1))  # the struct's grid is not read here
+    library().fcm_level_rows(ctypes.byref(s), _ptr(pos), _ptr(cut), _ptr(cut_d), float(st.hz), _ptr(rows),
+                             _ptr(span), int(threads))
 
 
 def plane_supported(nx: int, ny: int) -> bool:

@@ -15,6 +15,7 @@ it); the dipole terms may be cut on their own, smaller ball ``dipole_truncation 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -114,8 +115,11 @@ class Stencils:
         return (positions.shape == self.positions.shape and np.array_equal(positions, self.positions)
                 and np.array_equal(radii, self.radii))
 
-    def at(self, truncation: float) -> "Stencils":
+    def at(self, truncation: float, fill: Callable | None = None) -> "Stencils":
         """These stencils cut at a smaller ball, ``truncation`` monopole sigmas (itself if not smaller).
+
+        fill(stencils, cut, cut_d, rows, span): what builds the level's row table, bitwise
+        ``spectral_kernels.level_rows`` (the default), e.g. ``spectral_native.level_rows``.
 
         The windows, factors and tile lists are shared; only the row table and the visited
         spans are new (a few ms at 4000 spheres), kept until another level is asked for: the
@@ -139,7 +143,9 @@ class Stencils:
             if old is not None:
                 rows.fill(0)
                 span.fill(0)
-            if self.n:
+            if self.n and fill is not None:
+                fill(self, cut, cut_d, rows, span)
+            elif self.n:
                 spectral_kernels.level_rows(self.pos, self.disp, self.start, self.count, cut, cut_d, self.hz, rows,
                                             span)
             self.levels[key] = replace(self, rows=rows, span=span, truncation=key, dipole_cutoff=cut_d, levels={})

@@ -15,11 +15,11 @@ ones, within its own tolerance, and the same converged answer when the tolerance
 import numpy as np
 import pytest
 
-from fcmfem import spectral_native
+from fcmfem import spectral_kernels, spectral_native
 from fcmfem.mobility import ShearFlow, solve_mobility
 from fcmfem.spectral import (FLOAT_SUMS_ERROR, SINGLE_PRECISION_ERROR, TRUNCATION_LADDER, SpectralBackend,
                              truncation_error, truncation_for)
-from fcmfem.spectral_stencils import LEVEL_DIPOLE_RATIO
+from fcmfem.spectral_stencils import LEVEL_DIPOLE_RATIO, build_stencils
 
 L, GRID = 24.0, (32, 32, 32)
 KERNELS = [pytest.param(True, id="native",
@@ -102,6 +102,30 @@ def test_a_level_is_the_operator_built_at_that_truncation(native):
     # a new configuration drops it
     full.solve(pos + 0.1, rad, f, g, rtol=truncation_error(5.0))
     assert full.stencil_builds == 2 and list(full._stencils.levels) == [5.0]
+
+
+@pytest.mark.skipif(not spectral_native.available(), reason="no C compiler")
+@pytest.mark.parametrize("box, grid, radius, truncation", [
+    (L, GRID, 1.0, 6.0),         # the scenes here: one-byte table
+    (6.0, (12, 12, 12), 1.0, 6.0),  # windows cut to the box (cutoff beyond half of it)
+    (400.0, (300, 300, 300), 40.0, 6.0),  # windows over 255 points: two-byte table
+])
+def test_compiled_level_rows_are_the_numba_table(box, grid, radius, truncation):
+    # the compiled kernels build a level's rows in C; both kernel sets must see the same support,
+    # so the table must be numba's bit for bit, for every level and dipole ball of the ladder
+    rng = np.random.default_rng(11)
+    n = 3 if radius > 10 else 30
+    st = build_stencils(rng.uniform(0.0, box, (n, 3)), np.full(n, radius), np.full(3, box), grid, truncation, None)
+    assert st.rows.dtype == (np.uint8 if st.rows.shape[1] <= 255 else np.int16)
+    for level in TRUNCATION_LADDER:
+        cut = level * st.env.sigma
+        for cut_d in (cut, np.minimum(cut, LEVEL_DIPOLE_RATIO * level * st.env.sigma_dipole)):
+            want_rows, want_span = np.zeros_like(st.rows), np.zeros_like(st.span)
+            spectral_kernels.level_rows(st.pos, st.disp, st.start, st.count, cut, cut_d, st.hz, want_rows, want_span)
+            got_rows, got_span = np.zeros_like(st.rows), np.full_like(st.span, -1)
+            spectral_native.level_rows(st, cut, cut_d, got_rows, got_span, threads=2)
+            assert np.array_equal(got_rows, want_rows) and np.array_equal(got_span, want_span)
+            assert want_rows.any()
 
 
 def test_a_level_keeps_a_smaller_dipole_ball():

@@ -43,11 +43,12 @@
 
 #include "column_fft.h"
 #include "plane_fft.h"
+#include "stencil_rows.h"
 
 typedef int64_t i64;
 
 /* Version of this file's interface; the Python loader checks it. */
-int fcm_native_version(void) { return 11; }
+int fcm_native_version(void) { return 12; }
 
 /* Read-only inputs shared by spread and filter; all arrays C-contiguous, particles in kernel order. */
 typedef struct {
@@ -672,4 +673,23 @@ int fcm_plane_supported(i64 n) {
     (void)n;
     return 0;
 #endif
+}
+
+/* The row table rows (N,m,m,4) (zeroed by the caller) and spans span (N,2,2) of a truncation level:
+ * the balls cut (N,), cut_d (N,) <= cut in the windows of s, as spectral_kernels.level_rows computes
+ * them (stencil_rows.h); pos (N,3) the particles in kernel order, hz the z spacing. */
+void fcm_level_rows(const Stencil *s, const double *pos, const double *cut, const double *cut_d, double hz,
+                    void *rows, i64 *span, int threads) {
+    const i64 m = s->m, entry = 4 * m * m * s->row_bytes;
+    #pragma omp parallel for num_threads(threads) schedule(static)
+    for (i64 p = 0; p < s->n; p++) {
+        const double *dx = AT3(s->disp, s, 0, p), *dy = AT3(s->disp, s, 1, p);
+        i64 a0, a1, b0, b1;
+        inside_ball(dx, s->count[3 * p], cut[p], &a0, &a1);
+        inside_ball(dy, s->count[3 * p + 1], cut[p], &b0, &b1);
+        fill_level_rows((char *)rows + p * entry, (int)s->row_bytes, m, dx, dy, pos[3 * p + 2], s->start[3 * p + 2],
+                        s->count[3 * p + 2], cut[p], cut_d[p], hz, a0, a1, b0, b1);
+        i64 *sp = span + 4 * p;
+        sp[0] = a0; sp[1] = a1; sp[2] = b0; sp[3] = b1;
+    }
 }
