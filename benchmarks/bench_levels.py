@@ -26,19 +26,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from fcmfem import spectral_kernels, spectral_native  # noqa: E402
+from fcmfem import spectral_native  # noqa: E402
 from fcmfem.spectral import TRUNCATION_LADDER  # noqa: E402
-from fcmfem.spectral_stencils import LEVEL_DIPOLE_RATIO, build_stencils  # noqa: E402
+from fcmfem.spectral_stencils import build_stencils, numba_level_rows  # noqa: E402
 
 log = logging.getLogger("bench_levels")
 
 SIGMA_OVER_DX, GRID, COUNT = 1.5, 128, 4000
-
-
-def level_balls(st, level: float) -> tuple[np.ndarray, np.ndarray]:
-    """The monopole and dipole cutoffs (N,) of a level, as ``Stencils.at`` sets them."""
-    cut = level * st.env.sigma
-    return cut, np.minimum(np.minimum(cut, st.dipole_cutoff), LEVEL_DIPOLE_RATIO * level * st.env.sigma_dipole)
 
 
 def main() -> None:
@@ -63,7 +57,7 @@ def main() -> None:
     for threads in sorted({1, min(2, numba.config.NUMBA_NUM_THREADS)}):
         numba.set_num_threads(threads)
         for level in TRUNCATION_LADDER[::-1]:
-            cut, cut_d = level_balls(st, level)
+            cut, cut_d = st.level_balls(level)
             best = {"numba": math.inf, "C": math.inf}
             for _ in range(args.repeats):
                 for name in best:
@@ -71,7 +65,7 @@ def main() -> None:
                     out.fill(0)
                     t0 = time.perf_counter()
                     if name == "numba":
-                        spectral_kernels.level_rows(st.pos, st.disp, st.start, st.count, cut, cut_d, st.hz, out, span)
+                        numba_level_rows(st, cut, cut_d, out, span)
                     else:
                         spectral_native.level_rows(st, cut, cut_d, out, span, threads)
                     best[name] = min(best[name], time.perf_counter() - t0)

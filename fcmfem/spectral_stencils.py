@@ -119,7 +119,7 @@ class Stencils:
         """These stencils cut at a smaller ball, ``truncation`` monopole sigmas (itself if not smaller).
 
         fill(stencils, cut, cut_d, rows, span): what builds the level's row table, bitwise
-        ``spectral_kernels.level_rows`` (the default), e.g. ``spectral_native.level_rows``.
+        :func:`numba_level_rows` (the default), e.g. ``spectral_native.level_rows``.
 
         The windows, factors and tile lists are shared; only the row table and the visited
         spans are new (a few ms at 4000 spheres), kept until another level is asked for: the
@@ -132,8 +132,7 @@ class Stencils:
             return self
         key = float(truncation)
         if key not in self.levels:
-            cut = key * self.env.sigma
-            cut_d = np.minimum(np.minimum(cut, self.dipole_cutoff), LEVEL_DIPOLE_RATIO * key * self.env.sigma_dipole)
+            cut, cut_d = self.level_balls(key)
             # one level at a time, in the previous level's arrays: an inexact iteration relaxes its
             # products monotonically, so it does not come back to a level, and a first touch of a
             # new table's pages costs more here than building it (4 tables: 25 MB at 4000 spheres)
@@ -143,13 +142,16 @@ class Stencils:
             if old is not None:
                 rows.fill(0)
                 span.fill(0)
-            if self.n and fill is not None:
-                fill(self, cut, cut_d, rows, span)
-            elif self.n:
-                spectral_kernels.level_rows(self.pos, self.disp, self.start, self.count, cut, cut_d, self.hz, rows,
-                                            span)
+            if self.n:
+                (fill or numba_level_rows)(self, cut, cut_d, rows, span)
             self.levels[key] = replace(self, rows=rows, span=span, truncation=key, dipole_cutoff=cut_d, levels={})
         return self.levels[key]
+
+    def level_balls(self, truncation: float) -> tuple[np.ndarray, np.ndarray]:
+        """The monopole and dipole cutoffs (N,), (N,) of the level at ``truncation`` sigmas (:meth:`at`)."""
+        cut = truncation * self.env.sigma
+        dipole = LEVEL_DIPOLE_RATIO * truncation * self.env.sigma_dipole
+        return cut, np.minimum(np.minimum(cut, self.dipole_cutoff), dipole)
 
     def points(self) -> int:
         """Grid points inside the truncation spheres, summed over particles."""
@@ -160,6 +162,12 @@ class Stencils:
         """Grid points inside the dipole balls, summed over particles."""
         r = self.rows
         return int(np.sum(r[..., spectral_kernels.ROW_D1] - r[..., spectral_kernels.ROW_D0]))
+
+
+def numba_level_rows(st: Stencils, cut: np.ndarray, cut_d: np.ndarray, rows: np.ndarray, span: np.ndarray) -> None:
+    """The row table rows (N,M,M,4) (zeroed) and spans (N,2,2) of the balls cut, cut_d (N,) in st's
+    windows, by the numba kernel (``spectral_kernels.level_rows``)."""
+    spectral_kernels.level_rows(st.pos, st.disp, st.start, st.count, cut, cut_d, st.hz, rows, span)
 
 
 def morton_order(pos: np.ndarray, cell: np.ndarray) -> np.ndarray:

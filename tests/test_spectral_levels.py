@@ -118,8 +118,9 @@ def test_compiled_level_rows_are_the_numba_table(box, grid, radius, truncation):
     st = build_stencils(rng.uniform(0.0, box, (n, 3)), np.full(n, radius), np.full(3, box), grid, truncation, None)
     assert st.rows.dtype == (np.uint8 if st.rows.shape[1] <= 255 else np.int16)
     for level in TRUNCATION_LADDER:
-        cut = level * st.env.sigma
-        for cut_d in (cut, np.minimum(cut, LEVEL_DIPOLE_RATIO * level * st.env.sigma_dipole)):
+        cut, level_cut_d = st.level_balls(level)
+        assert np.all(level_cut_d < cut)  # the level's own dipole ball, and the single-ball case below
+        for cut_d in (cut, level_cut_d):
             want_rows, want_span = np.zeros_like(st.rows), np.zeros_like(st.span)
             spectral_kernels.level_rows(st.pos, st.disp, st.start, st.count, cut, cut_d, st.hz, want_rows, want_span)
             got_rows, got_span = np.zeros_like(st.rows), np.full_like(st.span, -1)

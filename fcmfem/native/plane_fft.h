@@ -112,29 +112,23 @@ static void x_project(float *fh, int64_t y, int64_t nx, int64_t ny, int64_t nzh,
             complex_fft8(px, re[c], im[c], -1);
         }
         const __m256 kzv = group_vector(kz + k0, lanes);
-        /* x and rev[x] together: each projected mode goes to its bit-reversed place for the inverse */
+        for (int64_t x = 0; x < nx; x++) {
+            __m256 w = group_vector(inv_k2 + (x * ny + y) * nzh + k0, lanes), kxv = _mm256_set1_ps(kx[x]);
+            __m256 s = _mm256_mul_ps(mu, w);
+            project_part(&re[0][x], &re[1][x], &re[2][x], kxv, kyv, kzv, w, s);
+            project_part(&im[0][x], &im[1][x], &im[2][x], kxv, kyv, kzv, w, s);
+        }
+        /* the inverse transform takes its input in bit-reversed order (an involution: swaps) */
         for (int64_t x = 0; x < nx; x++) {
             int64_t r = rev[x];
-            if (r < x) continue;
-            int64_t at[2] = {x, r};
-            __m256 v[2][6];
-            for (int e = 0; e < (r == x ? 1 : 2); e++) {
-                int64_t i = at[e];
-                __m256 w = group_vector(inv_k2 + (i * ny + y) * nzh + k0, lanes), kxv = _mm256_set1_ps(kx[i]);
-                __m256 s = _mm256_mul_ps(mu, w);
-                __m256 ar = re[0][i], br = re[1][i], cr = re[2][i], ai = im[0][i], bi = im[1][i], ci = im[2][i];
-                project_part(&ar, &br, &cr, kxv, kyv, kzv, w, s);
-                project_part(&ai, &bi, &ci, kxv, kyv, kzv, w, s);
-                __m256 out[6] = {ar, br, cr, ai, bi, ci};
-                memcpy(v[e], out, sizeof out);
-            }
+            if (r <= x) continue;
             for (int c = 0; c < 3; c++) {
-                re[c][r] = v[0][c];
-                im[c][r] = v[0][3 + c];
-                if (r != x) {
-                    re[c][x] = v[1][c];
-                    im[c][x] = v[1][3 + c];
-                }
+                __m256 t = re[c][x];
+                re[c][x] = re[c][r];
+                re[c][r] = t;
+                t = im[c][x];
+                im[c][x] = im[c][r];
+                im[c][r] = t;
             }
         }
         for (int c = 0; c < 3; c++) {

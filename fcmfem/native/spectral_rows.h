@@ -22,13 +22,22 @@
  * masked lanes.  The file undefines its parameters at its end.
  */
 
+#ifdef __AVX2__
+/* The first block of V_LANES buffer points (aligned) of a row whose range starts at window
+ * position lo, and into pos the window positions of its lanes. */
+static inline i64 ROW_NAME(first_block)(i64 zoff, i64 lo, V *pos) {
+    i64 g = (zoff + lo) & ~(i64)(V_LANES - 1);
+    *pos = V_ADD(V_SET1((ROW_T)(g - zoff)), V_STEP);
+    return g;
+}
+#endif
+
 static inline __attribute__((always_inline)) void ROW_NAME(spread_row)(
     ROW_T *restrict base, i64 zoff, i64 stride, const ROW_T *ezm, const ROW_T *ezd, const ROW_T *ezz, i64 k0, i64 k1,
     i64 d0, i64 d1, const double *a, const double *b, const double *c, const int terms) {
     i64 lo = terms == TERMS_DIP ? d0 : k0, hi = terms == TERMS_DIP ? d1 : k1; /* [d0,d1) lies in [k0,k1) */
     if (hi <= lo) return;
 #ifdef __AVX2__
-    const V step = V_STEP;
     V a0, a1, a2, b0, b1, b2, c0, c1, c2;
     if (terms & TERMS_MONO) { a0 = V_SET1((ROW_T)a[0]); a1 = V_SET1((ROW_T)a[1]); a2 = V_SET1((ROW_T)a[2]); }
     if (terms & TERMS_DIP) {
@@ -37,8 +46,8 @@ static inline __attribute__((always_inline)) void ROW_NAME(spread_row)(
     }
     V lo_m = V_SET1((ROW_T)k0), hi_m = V_SET1((ROW_T)k1);
     V lo_d = V_SET1((ROW_T)d0), hi_d = V_SET1((ROW_T)d1);
-    i64 g = (zoff + lo) & ~(i64)(V_LANES - 1);
-    V pos = V_ADD(V_SET1((ROW_T)(g - zoff)), step);
+    V pos;
+    i64 g = ROW_NAME(first_block)(zoff, lo, &pos);
     const V width = V_SET1((ROW_T)V_LANES);
     for (; g < zoff + hi; g += V_LANES, pos = V_ADD(pos, width)) {
         i64 t = g - zoff;
@@ -76,12 +85,11 @@ static inline __attribute__((always_inline)) void ROW_NAME(filter_row)(
     i64 lo = k0 < d0 ? k0 : d0, hi = k1 > d1 ? k1 : d1;
     if (hi <= lo) return;
 #ifdef __AVX2__
-    const V step = V_STEP;
     V m0 = V_ZERO, m1 = m0, m2 = m0, s0 = m0, s1 = m0, s2 = m0, z0 = m0, z1 = m0, z2 = m0;
     V lo_m = V_SET1((ROW_T)k0), hi_m = V_SET1((ROW_T)k1);
     V lo_d = V_SET1((ROW_T)d0), hi_d = V_SET1((ROW_T)d1);
-    i64 g = (zoff + lo) & ~(i64)(V_LANES - 1);
-    V pos = V_ADD(V_SET1((ROW_T)(g - zoff)), step);
+    V pos;
+    i64 g = ROW_NAME(first_block)(zoff, lo, &pos);
     const V width = V_SET1((ROW_T)V_LANES);
     for (; g < zoff + hi; g += V_LANES, pos = V_ADD(pos, width)) {
         i64 t = g - zoff;

@@ -4,7 +4,9 @@
  * numba reference, which also builds the configuration's own table), so that a level built here is
  * bitwise the table numba builds and both kernel sets see the same support.  A rigidity iteration
  * builds up to four levels per configuration; in numba each took 5-10 ms at 4000 spheres on two
- * threads, a sixth of a fused single-precision solve.
+ * threads, a sixth of a fused single-precision solve.  The dipole range is computed even where the
+ * two balls coincide (numba copies it there; the integers are the same): a level's own dipole ball
+ * is always the smaller one.
  */
 
 #ifndef FCM_STENCIL_ROWS_H
@@ -83,44 +85,35 @@ static void fill_level_rows(void *rows, int row_bytes, int64_t m, const double *
                             int64_t b0, int64_t b1) {
     double rc2 = cut * cut, rd2 = cut_d * cut_d;
     for (int64_t a = a0; a < a1; a++) {
-        int64_t b = b0;
 #ifdef __AVX2__
         const __m256d x2 = _mm256_set1_pd(dx[a] * dx[a]), vyz = _mm256_set1_pd(yz), vhz = _mm256_set1_pd(hz);
         const __m256d vloz = _mm256_set1_pd((double)loz), vmz = _mm256_set1_pd((double)mz);
         const __m256d vrc2 = _mm256_set1_pd(rc2), vrd2 = _mm256_set1_pd(rd2);
-        for (; b + 4 <= b1; b += 4) {
-            __m256d y = _mm256_loadu_pd(dy + b), r2 = _mm256_add_pd(x2, _mm256_mul_pd(y, y));
-            __m256d k0, k1, d0, d1;
-            z_range4(vyz, r2, vrc2, vhz, vloz, vmz, &k0, &k1);
-            if (rd2 == rc2) {
-                d0 = k0;
-                d1 = k1;
-            } else
-                z_range4(vyz, r2, vrd2, vhz, vloz, vmz, &d0, &d1);
+        for (int64_t b = b0; b < b1; b += 4) {
+            int n = b1 - b < 4 ? (int)(b1 - b) : 4; /* the last block's lanes beyond b1 are not read or stored */
+            __m256i in = _mm256_cmpgt_epi64(_mm256_set1_epi64x(n), _mm256_setr_epi64x(0, 1, 2, 3));
+            __m256d y = _mm256_maskload_pd(dy + b, in), r2 = _mm256_add_pd(x2, _mm256_mul_pd(y, y));
+            __m256d k[4];
+            z_range4(vyz, r2, vrc2, vhz, vloz, vmz, &k[0], &k[1]);
+            z_range4(vyz, r2, vrd2, vhz, vloz, vmz, &k[2], &k[3]);
             double e[4][4];
-            _mm256_storeu_pd(e[0], k0);
-            _mm256_storeu_pd(e[1], k1);
-            _mm256_storeu_pd(e[2], d0);
-            _mm256_storeu_pd(e[3], d1);
-            for (int j = 0; j < 4; j++) {
+            for (int q = 0; q < 4; q++) _mm256_storeu_pd(e[q], k[q]);
+            for (int j = 0; j < n; j++) {
                 int64_t v[4];
                 row_entries((int64_t)e[0][j], (int64_t)e[1][j], (int64_t)e[2][j], (int64_t)e[3][j], v);
                 store_row(rows, row_bytes, 4 * (a * m + b + j), v);
             }
         }
-#endif
-        for (; b < b1; b++) {
+#else
+        for (int64_t b = b0; b < b1; b++) {
             double r2 = dx[a] * dx[a] + dy[b] * dy[b];
             int64_t k0, k1, d0, d1, v[4];
             z_range(yz, r2, rc2, hz, loz, mz, &k0, &k1);
-            if (rd2 == rc2) {
-                d0 = k0;
-                d1 = k1;
-            } else
-                z_range(yz, r2, rd2, hz, loz, mz, &d0, &d1);
+            z_range(yz, r2, rd2, hz, loz, mz, &d0, &d1);
             row_entries(k0, k1, d0, d1, v);
             store_row(rows, row_bytes, 4 * (a * m + b), v);
         }
+#endif
     }
 }
 
